@@ -1,0 +1,1 @@
+"""Batch disturbance-robustness campaigns."""

@@ -1,0 +1,273 @@
+"""Discrete building blocks of the control laws: allocation-free per-sample updates.
+
+* `TustinFilter` -- a low-order SISO transfer function discretised by the bilinear (Tustin)
+  transform (optionally pre-warped), run as a transposed direct form II on plain floats.
+* `StateSpaceChannels` -- one discrete state-space system (A, B, C, D) applied to several
+  independent channels at once (the same controller C'(s) on both axes of the 2-DOF robot).
+* `InnerLoopPid` -- the inner position loop of paper 1 Fig. 2 / paper 2 Fig. 3 with coupling-torque
+  compensation, saturation and anti-windup.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Protocol
+
+import numpy as np
+from scipy import signal
+
+from controller.errors import ControllerError
+
+__all__ = [
+    "FilterDesignError",
+    "InnerLoopCoefficients",
+    "InnerLoopPid",
+    "StateSpaceChannels",
+    "TustinFilter",
+    "tustin",
+]
+
+
+class FilterDesignError(ControllerError, ValueError):
+    """A filter or controller cannot be discretised or realised as given."""
+
+
+def tustin(
+    num: Sequence[float], den: Sequence[float], sample_time: float, prewarp: float | None = None
+) -> tuple[list[float], list[float]]:
+    """Bilinear (Tustin) discretisation of ``num(s)/den(s)``, optionally pre-warped at ``prewarp``.
+
+    Returns the z-domain numerator and denominator (highest power first, ``den[0] == 1``), both of
+    length ``order + 1``.
+    """
+    if sample_time <= 0.0:
+        raise FilterDesignError(f"sample_time = {sample_time!r} s, it must be > 0")
+    num = np.trim_zeros(np.atleast_1d(np.asarray(num, dtype=float)), "f")
+    den = np.trim_zeros(np.atleast_1d(np.asarray(den, dtype=float)), "f")
+    if den.size == 0 or num.size > den.size:
+        raise FilterDesignError(
+            f"transfer function {num.tolist()}/{den.tolist()} is improper; add a filter pole"
+        )
+    fs = 1.0 / sample_time
+    if prewarp is not None:
+        fs = prewarp / (2.0 * math.tan(prewarp * sample_time / 2.0))
+    bz, az = signal.bilinear(num, den, fs)
+    n = az.size
+    bz = np.concatenate([np.zeros(n - bz.size), bz])
+    return (bz / az[0]).tolist(), (az / az[0]).tolist()
+
+
+class TustinFilter:
+    """SISO ``num(s)/den(s)`` discretised by Tustin, updated per sample without allocation.
+
+    Parameters
+    ----------
+    num, den : sequence of float
+        Continuous-time coefficients, highest power of ``s`` first (proper: ``len(num) <= len(den)``).
+    sample_time : float
+        Ts [s].
+    prewarp : float, optional
+        Frequency [rad/s] at which the discrete response matches the continuous one exactly.
+    """
+
+    def __init__(
+        self,
+        num: Sequence[float],
+        den: Sequence[float],
+        sample_time: float,
+        prewarp: float | None = None,
+    ) -> None:
+        bz, az = tustin(num, den, sample_time, prewarp)
+        self.b: list[float] = bz
+        self.a: list[float] = az
+        self.order: int = len(az) - 1
+        self.dc_gain: float = sum(bz) / sum(az) if abs(sum(az)) > 1e-300 else math.inf
+        self._z: list[float] = [0.0] * self.order
+        self._primed = False
+
+    def reset(self) -> None:
+        """Zero the state; the next `step` primes it with its input."""
+        for i in range(self.order):
+            self._z[i] = 0.0
+        self._primed = False
+
+    def prime(self, x0: float) -> None:
+        """Set the state to the steady state of a constant input ``x0`` (no start-up transient)."""
+        if not math.isfinite(self.dc_gain):
+            for i in range(self.order):
+                self._z[i] = 0.0
+        else:
+            y0 = self.dc_gain * x0
+            b, a, z = self.b, self.a, self._z
+            acc = 0.0
+            for i in range(self.order, 0, -1):
+                acc += b[i] * x0 - a[i] * y0
+                z[i - 1] = acc
+        self._primed = True
+
+    def step(self, x: float) -> float:
+        """Filter one sample (the first sample after construction/reset primes the state)."""
+        if not self._primed:
+            self.prime(x)
+        b, a, z = self.b, self.a, self._z
+        y = b[0] * x + (z[0] if self.order else 0.0)
+        n = self.order
+        for i in range(n - 1):
+            z[i] = z[i + 1] + b[i + 1] * x - a[i + 1] * y
+        if n:
+            z[n - 1] = b[n] * x - a[n] * y
+        return y
+
+
+class StateSpaceChannels:
+    """A discrete state-space system ``x+ = A x + B e, y = C x + D e`` run on ``channels`` inputs.
+
+    All channels share (A, B, C, D) (SISO); the state is an ``(n, channels)`` array. `step` reads
+    ``e`` and writes ``y`` (both shape ``(channels,)``) using preallocated buffers only.
+    """
+
+    def __init__(self, A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, channels: int) -> None:
+        A = np.atleast_2d(np.asarray(A, dtype=float))
+        n = A.shape[0]
+        B = np.asarray(B, dtype=float).reshape(n, -1)
+        C = np.asarray(C, dtype=float).reshape(-1, n) if n else np.zeros((1, 0))
+        D = np.asarray(D, dtype=float).reshape(-1)
+        if B.shape[1] != 1 or C.shape[0] != 1 or D.size != 1:
+            raise FilterDesignError(
+                f"StateSpaceChannels needs a SISO realisation; got B {B.shape}, C {C.shape}, D {D.shape}"
+            )
+        self.n = n
+        self.channels = channels
+        self.A = np.ascontiguousarray(A)
+        self.B = np.ascontiguousarray(B)  # (n, 1): broadcasts against e (channels,)
+        self.C = np.ascontiguousarray(C)  # (1, n)
+        self.D = float(D[0])
+        self.x = np.zeros((n, channels))
+        self._ax = np.zeros((n, channels))
+        self._be = np.zeros((n, channels))
+        self._cx = np.zeros((1, channels))
+
+    def set_matrices(self, A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray) -> None:
+        """Replace (A, B, C, D) by a realisation of the same order, keeping the state (retuning)."""
+        other = StateSpaceChannels(A, B, C, D, self.channels)
+        if other.n != self.n:
+            raise FilterDesignError(
+                f"retuned controller has order {other.n}, the running one {self.n}; cannot keep state"
+            )
+        self.A[...] = other.A
+        self.B[...] = other.B
+        self.C[...] = other.C
+        self.D = other.D
+
+    def reset(self) -> None:
+        """Zero the state."""
+        self.x.fill(0.0)
+
+    def step(self, e: np.ndarray, y: np.ndarray) -> None:
+        """One sample: ``y = C x + D e`` then ``x <- A x + B e`` (in place)."""
+        if self.n:
+            np.dot(self.C, self.x, out=self._cx)
+            np.multiply(e, self.D, out=y)
+            y += self._cx[0]
+            np.dot(self.A, self.x, out=self._ax)
+            np.multiply(self.B, e, out=self._be)
+            np.add(self._ax, self._be, out=self.x)
+        else:
+            np.multiply(e, self.D, out=y)
+
+
+class InnerLoopCoefficients(Protocol):
+    """What `InnerLoopPid` reads from a `controller.design.inner_loop.InnerLoopDesign`."""
+
+    a2: float
+    a1: float
+    a0: float
+    b2: float
+    b1: float
+    b0: float
+    h: float
+    gain: float
+
+
+class InnerLoopPid:
+    """Inner motor position loop with coupling-torque compensation (paper 1 Fig. 2, paper 2 Fig. 3).
+
+    ``q' = R1(s) (u_hat - theta) - R2(s) theta`` with ``R1 = (a2 s^2 + a1 s + a0)/(s (s + h))`` and
+    ``R2 = (b2 s^2 + b1 s + b0)/(s (s + h))``; the amplifier command is
+    ``q = q' + Gamma_meas / gain`` (coupling-torque compensation with the *measured* torque, paper 1
+    after (6), paper 2 (25)), saturated at ``+-V_s``.
+
+    Discretisation: both PIDs are split into partial fractions,
+    ``R(s) = c2 + c_i / s + c_l / (s + h)`` with ``c_i = c0 / h`` and ``c_l = c1 - c2 h - c0 / h``,
+    and each part is discretised by Tustin (trapezoidal integrator, bilinear first-order lag). The
+    integrator is shared by R1 and R2 (its input is ``c_i1 e - c_i2 theta``).
+
+    Anti-windup: conditional integration -- while the command is saturated, the integrator is frozen
+    whenever its input would drive the command further into saturation.
+    """
+
+    def __init__(self, design: InnerLoopCoefficients, sample_time: float, V_s: float) -> None:
+        if V_s <= 0.0:
+            raise FilterDesignError(f"saturation V_s = {V_s!r} V, it must be > 0")
+        h = float(design.h)
+        if h <= 0.0:
+            raise FilterDesignError(f"inner-loop filter pole h = {h!r}, it must be > 0 (R(s) = N/(s(s+h)))")
+        self.sample_time = float(sample_time)
+        self.V_s = float(V_s)
+        self.gain = float(design.gain)
+        self._p1 = float(design.a2)
+        self._p2 = float(design.b2)
+        self._i1 = float(design.a0) / h
+        self._i2 = float(design.b0) / h
+        self._l1 = float(design.a1) - float(design.a2) * h - float(design.a0) / h
+        self._l2 = float(design.b1) - float(design.b2) * h - float(design.b0) / h
+        half = 0.5 * self.sample_time
+        self._alpha = (1.0 - h * half) / (1.0 + h * half)
+        self._beta = half / (1.0 + h * half)
+        self._half = half
+        self.reset()
+
+    def reset(self) -> None:
+        """Zero the integrator and lag states."""
+        self._integ = 0.0
+        self._u_int_prev = 0.0
+        self._lag = 0.0
+        self._u_lag_prev = 0.0
+        self._first = True
+        self.saturated = False
+        self.q_unsat = 0.0
+
+    def step(self, u_hat: float, theta: float, gamma_meas: float) -> float:
+        """Amplifier command [V] for reference ``u_hat``, measured ``theta`` and coupling torque."""
+        e = u_hat - theta
+        u_int = self._i1 * e - self._i2 * theta
+        u_lag = self._l1 * e - self._l2 * theta
+        if self._first:
+            # Bumpless start: states at the steady state of the current (constant) inputs, with the
+            # integrator holding q' = 0 (the plant starts at rest; gravity is held by the
+            # coupling-torque compensation).
+            lag = u_lag * (2.0 * self._beta / (1.0 - self._alpha))
+            integ = -(self._p1 * e - self._p2 * theta + lag)
+            self._integ = integ
+            self._first = False
+        else:
+            integ = self._integ + self._half * (u_int + self._u_int_prev)
+            lag = self._alpha * self._lag + self._beta * (u_lag + self._u_lag_prev)
+        comp = gamma_meas / self.gain
+        q = self._p1 * e - self._p2 * theta + integ + lag + comp
+        self.q_unsat = q
+        vs = self.V_s
+        if q > vs or q < -vs:
+            self.saturated = True
+            if (q > 0.0) == (u_int > 0.0) and u_int != 0.0:
+                q -= integ - self._integ
+                integ = self._integ
+            q = vs if q > vs else (-vs if q < -vs else q)
+        else:
+            self.saturated = False
+        self._integ = integ
+        self._u_int_prev = u_int
+        self._lag = lag
+        self._u_lag_prev = u_lag
+        return q

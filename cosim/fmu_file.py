@@ -1,0 +1,271 @@
+"""Open, check and describe one ``.fmu`` archive before anything is instantiated.
+
+Checks, each with an error that names the file and the fix: the file exists and is a zip archive;
+no member escapes the extraction folder (absolute paths, ``..`` components, drive letters,
+backslashes: zip-slip); ``modelDescription.xml`` parses; the FMU is FMI 2.0 or 3.0 *co-simulation*
+(model-exchange-only FMUs are refused); it carries a binary for this platform.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import posixpath
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import fmpy
+from fmpy.model_description import ModelDescription, read_model_description
+
+from cosim.errors import FmuFileError
+
+logger = logging.getLogger(__name__)
+
+#: FMI 2 type names mapped to the FMI 3 names used throughout :mod:`cosim`.
+_TYPE_NAMES = {"Real": "Float64", "Integer": "Int32", "Enumeration": "Int32"}
+
+#: Types the master can connect, measure and record (hot path); others only take start values.
+SIGNAL_TYPES = ("Float64", "Int32", "Boolean")
+
+
+@dataclass(frozen=True)
+class VariableInfo:
+    """What the master needs to know about one FMU variable.
+
+    Attributes
+    ----------
+    name, vr, type, causality, variability
+        As declared; ``type`` uses FMI 3 names (FMI 2 ``Real`` -> ``Float64``, ``Integer`` and
+        ``Enumeration`` -> ``Int32``; FMI 3 ``Enumeration`` -> ``Int64``).
+    unit : str or None
+        Unit name (declared on the variable or its type).
+    base_unit : dict or None
+        SI exponents and factor/offset of the unit when the FMU declares them
+        (``{"kg": 1, "m": 2, "s": -2, "factor": 1.0, "offset": 0.0}``).
+    start : object
+        Declared start value (may be None).
+    depends_on : tuple of str or None
+        For outputs: the inputs it depends on directly (direct feedthrough); None = not declared,
+        which FMI defines as "depends on every input".
+    """
+
+    name: str
+    vr: int
+    type: str
+    causality: str
+    variability: str
+    unit: str | None
+    base_unit: dict[str, float] | None
+    start: object
+    depends_on: tuple[str, ...] | None
+    description: str = ""
+
+
+@dataclass
+class FmuFile:
+    """A checked ``.fmu`` archive: path, checksum, FMI version and variable table.
+
+    Use `FmuFile.open`; the constructor does no checking.
+    """
+
+    path: Path
+    sha256: str
+    model_description: ModelDescription
+    variables: dict[str, VariableInfo] = field(default_factory=dict)
+
+    @property
+    def fmi_version(self) -> int:
+        """2 or 3."""
+        return int(self.model_description.fmiVersion[0])
+
+    @property
+    def model_identifier(self) -> str:
+        """The co-simulation model identifier (shared-library name)."""
+        return self.model_description.coSimulation.modelIdentifier
+
+    @property
+    def model_name(self) -> str:
+        """``modelName`` from the model description."""
+        return self.model_description.modelName
+
+    @classmethod
+    def open(cls, path: str | Path) -> "FmuFile":
+        """Check an FMU archive and read its model description.
+
+        Parameters
+        ----------
+        path : str or pathlib.Path
+            The ``.fmu`` file.
+
+        Returns
+        -------
+        FmuFile
+
+        Raises
+        ------
+        FmuFileError
+            Missing or corrupt file, unsafe zip member, model-exchange-only FMU, unsupported FMI
+            version, no binary for this platform.
+        """
+        path = Path(path).expanduser().resolve()
+        if not path.is_file():
+            raise FmuFileError(f"FMU file {path} does not exist; check the path (or build it first)")
+        digest = _sha256(path)
+        try:
+            with zipfile.ZipFile(path) as archive:
+                names = archive.namelist()
+                bad = archive.testzip()
+        except (zipfile.BadZipFile, OSError) as exc:
+            raise FmuFileError(
+                f"FMU file {path} is not a valid zip archive ({exc}); rebuild or re-export the FMU"
+            ) from exc
+        if bad is not None:
+            raise FmuFileError(f"FMU file {path} is corrupt: member {bad!r} fails its CRC check")
+        for name in names:
+            if _escapes(name):
+                raise FmuFileError(
+                    f"FMU file {path} contains the unsafe member path {name!r} that would be "
+                    "extracted outside the FMU folder (zip-slip); refusing to open it"
+                )
+        if "modelDescription.xml" not in names:
+            raise FmuFileError(f"FMU file {path} has no modelDescription.xml at its root")
+        try:
+            md = read_model_description(str(path), validate=False)
+        except Exception as exc:  # fmpy raises bare Exception / lxml errors
+            raise FmuFileError(f"cannot read modelDescription.xml of {path}: {exc}") from exc
+        if md.fmiVersion not in ("2.0",) and not str(md.fmiVersion).startswith("3."):
+            raise FmuFileError(
+                f"FMU {path} is FMI {md.fmiVersion}; only FMI 2.0 and 3.0 co-simulation FMUs are "
+                "supported"
+            )
+        if md.coSimulation is None:
+            raise FmuFileError(
+                f"FMU {path} ('{md.modelName}') is a model-exchange-only FMU; only FMI 2.0 and 3.0 "
+                "co-simulation FMUs are supported (re-export it with co-simulation enabled)"
+            )
+        platforms = fmpy.supported_platforms(str(path))
+        if fmpy.platform not in platforms:
+            other = ", ".join(p for p in platforms if p != "c-code") or "none"
+            hint = " (it has C sources: compile it with `fmpy compile`)" if "c-code" in platforms else ""
+            raise FmuFileError(
+                f"FMU {path} has no binary for this platform ({fmpy.platform}); binaries for: "
+                f"{other}{hint}"
+            )
+        identifier = md.coSimulation.modelIdentifier
+        wanted = _binary_member(md, identifier)
+        present = [n for n in wanted if n in names]
+        if not present:
+            raise FmuFileError(
+                f"FMU {path} has no shared library {' or '.join(wanted)} for model identifier "
+                f"'{identifier}'"
+            )
+        with zipfile.ZipFile(path) as archive:
+            header = archive.open(present[0]).read(20)
+        problem = _elf_problem(header)
+        if problem:
+            raise FmuFileError(
+                f"FMU {path}: binary {present[0]} {problem}; this machine needs an x86-64 Linux "
+                "shared library (wrong-platform binary: rebuild the FMU for linux64)"
+            )
+        fmu = cls(path=path, sha256=digest, model_description=md)
+        fmu.variables = _variables(md)
+        return fmu
+
+    def variable(self, name: str, instance: str) -> VariableInfo:
+        """Look up a variable by name, with an error listing close names when it does not exist."""
+        try:
+            return self.variables[name]
+        except KeyError:
+            import difflib
+
+            close = difflib.get_close_matches(name, list(self.variables), n=4)
+            hint = f"; did you mean {', '.join(close)}?" if close else ""
+            raise KeyError(
+                f"FMU instance '{instance}' ({self.path.name}) has no variable '{name}'{hint}"
+            ) from None
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _elf_problem(header: bytes) -> str:
+    """Why ``header`` is not the start of an x86-64 little-endian ELF shared object ('' if it is)."""
+    if len(header) < 20 or header[:4] != b"\x7fELF":
+        kind = "a Windows DLL" if header[:2] == b"MZ" else ("a Mach-O library" if header[:4] in (
+            b"\xcf\xfa\xed\xfe", b"\xce\xfa\xed\xfe") else "not an ELF file")
+        return f"is {kind}"
+    if header[4] != 2:
+        return "is a 32-bit ELF file"
+    if header[5] != 1:
+        return "is a big-endian ELF file"
+    machine = int.from_bytes(header[18:20], "little")
+    if machine != 0x3E:
+        return f"is an ELF file for machine type 0x{machine:x} (not x86-64)"
+    return ""
+
+
+def _escapes(name: str) -> bool:
+    """True when a zip member would land outside the extraction folder."""
+    if "\\" in name or name.startswith("/") or ":" in name.split("/")[0]:
+        return True
+    norm = posixpath.normpath(name)
+    return norm == ".." or norm.startswith("../")
+
+
+def _binary_member(md: ModelDescription, identifier: str) -> list[str]:
+    if md.fmiVersion == "2.0":
+        return [f"binaries/linux64/{identifier}.so"]
+    return [f"binaries/x86_64-linux/{identifier}.so"]
+
+
+def _base_unit(unit) -> dict[str, float] | None:
+    if unit is None or unit.baseUnit is None:
+        return None
+    bu = unit.baseUnit
+    out: dict[str, float] = {}
+    for key in ("kg", "m", "s", "A", "K", "mol", "cd", "rad"):
+        value = getattr(bu, key, 0) or 0
+        if value:
+            out[key] = float(value)
+    out["factor"] = float(bu.factor if bu.factor is not None else 1.0)
+    out["offset"] = float(bu.offset if bu.offset is not None else 0.0)
+    return out
+
+
+def _variables(md: ModelDescription) -> dict[str, VariableInfo]:
+    fmi2 = md.fmiVersion == "2.0"
+    units = {u.name: u for u in (md.unitDefinitions or [])}
+    inputs = {v.name for v in md.modelVariables if v.causality == "input"}
+    deps: dict[str, tuple[str, ...] | None] = {}
+    for out in md.outputs:
+        if out.dependencies is None:
+            deps[out.variable.name] = None
+        else:
+            deps[out.variable.name] = tuple(d.name for d in out.dependencies if d.name in inputs)
+    table: dict[str, VariableInfo] = {}
+    for v in md.modelVariables:
+        vtype = _TYPE_NAMES.get(v.type, v.type) if fmi2 else v.type
+        if not fmi2 and v.type == "Enumeration":
+            vtype = "Int64"
+        unit = v.unit
+        if unit is None and v.declaredType is not None:
+            unit = getattr(v.declaredType, "unit", None)
+        table[v.name] = VariableInfo(
+            name=v.name,
+            vr=int(v.valueReference),
+            type=vtype,
+            causality=v.causality or "local",
+            variability=v.variability or "continuous",
+            unit=unit,
+            base_unit=_base_unit(units.get(unit)) if unit else None,
+            start=v.start,
+            depends_on=deps.get(v.name) if v.causality == "output" else (),
+            description=v.description or "",
+        )
+    return table

@@ -1,0 +1,432 @@
+"""The fixed-step co-simulation master.
+
+Per communication step k (t_k = t0 + k Ts):
+
+1. **communication point** -- for every node of `DependencyGraph.communication_order` (FMUs whose
+   outputs depend directly on a driven input, and the controller port) in signal-flow order: set
+   its inputs from the signal bus and read its outputs; the controller port gets the measured
+   signals at t_k and returns the commands held over [t_k, t_k + Ts) (zero-order hold);
+2. record (every ``record_every``-th point);
+3. **step** -- Jacobi: set the inputs of all remaining FMUs, then doStep every FMU from the same
+   t_k values and read its outputs; Gauss-Seidel: for each FMU in `gauss_seidel_order`: set its
+   inputs from the newest bus values (outputs at t_{k+1} of the FMUs already stepped), doStep, read.
+
+The signal bus is one ctypes ``c_double`` array (numpy view `Master.bus`) with a slot per used
+output and per controller command; FMU Float64 outputs are read into it in place.
+"""
+
+from __future__ import annotations
+
+import logging
+import shutil
+import tempfile
+import time as _time
+import zipfile
+from collections import defaultdict
+from collections.abc import Callable
+from ctypes import c_double
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cosim.errors import PortError, StepError
+from cosim.fmu_file import FmuFile
+from cosim.graph import DependencyGraph
+from cosim.instance import CallFailed, FmuInstance
+from cosim.port import ControllerPort
+from cosim.recording import RunResult
+from cosim.system import PORT_NAME, CheckedSystem, System, split_ref
+
+logger = logging.getLogger(__name__)
+
+
+def _package_version() -> str:
+    try:
+        from flexlink import __version__
+
+        return __version__
+    except ImportError:  # pragma: no cover
+        return "unknown"
+
+
+class Master:
+    """Instantiate a system's FMUs once and run it (any number of times, with `reset` between).
+
+    Parameters
+    ----------
+    system : System or CheckedSystem
+        The system; a `System` is checked first (all definition errors raise here).
+    algorithm : str, optional
+        Override the system's ``"gauss-seidel"`` / ``"jacobi"``.
+    step_size : float, optional
+        Override the communication step.
+    debug_logging : bool
+        Switch on every log category of every FMU (slow; default: warning/error/fatal only).
+
+    Examples
+    --------
+    >>> with Master(system) as m:                    # doctest: +SKIP
+    ...     result = m.run(port, out_dir="runs/x")
+    """
+
+    def __init__(
+        self,
+        system: System | CheckedSystem,
+        algorithm: str | None = None,
+        step_size: float | None = None,
+        debug_logging: bool = False,
+    ) -> None:
+        self.debug_logging = debug_logging
+        if isinstance(system, System):
+            if algorithm is not None or step_size is not None:
+                system = system.copy()
+                if algorithm is not None:
+                    system.settings.algorithm = algorithm
+                if step_size is not None:
+                    system.settings.step_size = step_size
+            system = system.check()
+        elif algorithm is not None or step_size is not None:
+            sysdef = system.system.copy()
+            if algorithm is not None:
+                sysdef.settings.algorithm = algorithm
+            if step_size is not None:
+                sysdef.settings.step_size = step_size
+            system = CheckedSystem(sysdef, system.files)
+            system.validate()
+        self.checked = system
+        self.settings = system.settings
+        self.graph = DependencyGraph(system)
+        self._tmp = Path(tempfile.mkdtemp(prefix="flexlink-cosim-"))
+        self.instances: dict[str, FmuInstance] = {}
+        self._runs = 0
+        try:
+            self._load()
+            self._build()
+        except BaseException:
+            self.close()
+            raise
+
+    # -- setup ---------------------------------------------------------------------------------
+    def _load(self) -> None:
+        extracted: dict[str, Path] = {}
+        for name, fmu in self.checked.files.items():
+            folder = extracted.get(fmu.sha256)
+            if folder is None:
+                folder = self._tmp / f"{len(extracted)}-{fmu.path.stem}"
+                with zipfile.ZipFile(fmu.path) as archive:  # members checked by FmuFile.open
+                    archive.extractall(folder)
+                extracted[fmu.sha256] = folder
+            self.instances[name] = FmuInstance(name, fmu, folder, debug_logging=self.debug_logging)
+
+    def _build(self) -> None:
+        sysdef = self.checked.system
+        files = self.checked.files
+        # variables each instance must read: sources of connections, measured, recorded
+        reads: dict[str, list[str]] = defaultdict(list)
+        for ref in [c.source for c in sysdef.connections] + list(sysdef.measured.values()) + list(sysdef.recorded):
+            inst, var = split_ref(ref, "variable")
+            if var not in reads[inst]:
+                reads[inst].append(var)
+        slot: dict[str, int] = {}
+        n = 0
+        self._reads: dict[str, dict[str, list[tuple[str, int]]]] = {}
+        for inst in files:
+            by_type: dict[str, list[tuple[str, int]]] = defaultdict(list)
+            for var in sorted(reads.get(inst, []), key=lambda v: (files[inst].variables[v].type, files[inst].variables[v].vr)):
+                by_type[files[inst].variables[var].type].append((var, n))
+                slot[f"{inst}.{var}"] = n
+                n += 1
+            self._reads[inst] = dict(by_type)
+        self.command_names = list(sysdef.commands)
+        self._cmd0 = n
+        for sig in self.command_names:
+            slot[f"{PORT_NAME}.{sig}"] = n
+            n += 1
+        self.slot = slot
+        self._bus_c = (c_double * max(n, 1))()
+        self.bus = np.frombuffer(self._bus_c, dtype=np.float64)
+        # inputs each instance must set: connection targets and command targets
+        sources: dict[str, str] = {c.target: c.source for c in sysdef.connections}
+        for sig, ref in sysdef.commands.items():
+            sources[ref] = f"{PORT_NAME}.{sig}"
+        writes: dict[str, dict[str, list[tuple[str, int]]]] = defaultdict(lambda: defaultdict(list))
+        for target, source in sources.items():
+            inst, var = split_ref(target, "target")
+            writes[inst][files[inst].variables[var].type].append((var, slot[source]))
+        self.setters: dict[str, list[Callable[[float], None]]] = {}
+        self.getters: dict[str, list[Callable[[float], None]]] = {}
+        self.steppers: dict[str, Callable[[float], None]] = {}
+        for name, inst in self.instances.items():
+            self.setters[name] = [inst.make_setter(t, p, self._bus_c) for t, p in writes.get(name, {}).items()]
+            self.getters[name] = [inst.make_getter(t, p, self._bus_c) for t, p in self._reads.get(name, {}).items()]
+            self.steppers[name] = inst.make_stepper(self.settings.step_size)
+        self.record_columns = list(sysdef.recorded) + [f"{PORT_NAME}.{s}" for s in self.command_names]
+        self._record_slots = np.array([slot[c] for c in self.record_columns], dtype=np.intp)
+
+    # -- running ------------------------------------------------------------------------------
+    def _initialize(self) -> None:
+        s = self.settings
+        fatal = [i.name for i in self.instances.values() if i.failed_status >= 4]
+        if fatal:
+            raise StepError(fatal[0], "rerun after fatal error", 4, s.start_time, 0,
+                            ["a fatal FMU cannot be reset; create a new Master"])
+        if self._runs:
+            for inst in self.instances.values():
+                inst.reset()
+                inst.failed_status = 0
+        self.bus[:] = 0.0
+        for name, inst in self.instances.items():
+            inst.initialize(self.checked.starts.get(name, {}), s.start_time, s.stop_time)
+        for name in self.instances:
+            for g in self.getters[name]:
+                g(s.start_time)
+        self._runs += 1
+
+    def _bind_port(self, port: ControllerPort | None) -> tuple[np.ndarray, np.ndarray, Any]:
+        sysdef = self.checked.system
+        if port is None:
+            if sysdef.commands:
+                raise PortError(
+                    f"system '{sysdef.name}' has controller commands {list(sysdef.commands)}: "
+                    "pass a controller port (e.g. cosim.port.OpenLoopPort)"
+                )
+            return np.empty(0), np.empty(0), None
+        if set(port.commands) != set(sysdef.commands):
+            raise PortError(
+                f"controller commands {list(port.commands)} do not match the system's "
+                f"{list(sysdef.commands)}"
+            )
+        if not set(port.measured) <= set(sysdef.measured):
+            missing = sorted(set(port.measured) - set(sysdef.measured))
+            raise PortError(
+                f"the controller needs measured signals {missing} that system '{sysdef.name}' does "
+                f"not expose (it exposes {list(sysdef.measured)})"
+            )
+        ts = getattr(port, "sample_time", None)
+        if ts is not None and abs(ts - self.settings.step_size) > 1e-12 * max(1.0, ts):
+            raise PortError(
+                f"the controller was designed for Ts = {ts} s but the system steps with "
+                f"{self.settings.step_size} s; use the same sampling period"
+            )
+        meas_slots = np.array([self.slot[sysdef.measured[m]] for m in port.measured], dtype=np.intp)
+        cmd_slots = np.array([self._cmd0 + self.command_names.index(c) for c in port.commands], dtype=np.intp)
+        return meas_slots, cmd_slots, port
+
+    def run(
+        self,
+        port: ControllerPort | None = None,
+        duration: float | None = None,
+        out_dir: str | Path | None = None,
+        progress: Callable[[int, int], None] | None = None,
+        metadata: dict[str, Any] | None = None,
+    ) -> RunResult:
+        """Run from ``start_time`` for ``duration`` (default: to ``stop_time``).
+
+        Parameters
+        ----------
+        port : ControllerPort, optional
+            The controller; required when the system maps commands.
+        duration : float, optional
+            Run length [s] (rounded to a whole number of steps).
+        out_dir : path, optional
+            Save results + metadata here (also after a failure).
+        progress : callable, optional
+            ``progress(k, n_steps)`` called about 200 times per run.
+        metadata : dict, optional
+            Extra entries for ``run.json`` (scenario, controller name, seeds ...).
+
+        Returns
+        -------
+        RunResult
+
+        Raises
+        ------
+        StepError
+            An FMU failed; ``.result`` holds (and ``out_dir`` receives) the data up to the failure.
+        """
+        s = self.settings
+        h = s.step_size
+        span = (s.stop_time - s.start_time) if duration is None else float(duration)
+        n_steps = int(round(span / h))
+        every = int(s.record_every)
+        n_rows = n_steps // every + 1
+        meas_slots, cmd_slots, port = self._bind_port(port)
+        rec = np.zeros((n_rows, len(self._record_slots)))
+        times = s.start_time + np.arange(n_rows) * (every * h)
+        bus = self.bus
+        measured = np.zeros(len(meas_slots))
+        commands = np.zeros(len(cmd_slots))
+        cmd_contig = len(cmd_slots) > 0 and bool(np.all(np.diff(cmd_slots) == 1))
+        c0 = int(cmd_slots[0]) if len(cmd_slots) else 0
+        c1 = c0 + len(cmd_slots)
+        phase_a: list[Callable[[float], None]] = []
+        port_index = -1
+        for node in self.graph.communication_order:
+            if node == PORT_NAME:
+                port_index = len(phase_a)
+                phase_a.append(None)  # type: ignore[arg-type]  # placeholder, see loop
+            else:
+                phase_a.extend(self.setters[node] + self.getters[node])
+        before = phase_a[:port_index] if port_index >= 0 else phase_a
+        after = phase_a[port_index + 1:] if port_index >= 0 else []
+        in_a = set(self.graph.communication_order)
+        if s.algorithm == "jacobi":
+            pre = [f for n in self.instances if n not in in_a for f in self.setters[n]]
+            step_ops: list[Callable[[float], None]] = []
+            steps = []
+            for n in self.instances:
+                steps.append((self.steppers[n], [] if n in in_a else self.getters[n]))
+        else:
+            pre = []
+            steps = [(self.steppers[n], self.setters[n], self.getters[n]) for n in self.graph.gauss_seidel_order]
+        if port is not None:
+            port.reset()
+        exchange = port.exchange if port is not None else None
+        rec_slots = self._record_slots
+        t0 = s.start_time
+        k = 0
+        t = t0
+        row = 0
+        report = max(1, n_steps // 200)
+        wall0 = _time.perf_counter()
+        failure: StepError | None = None
+        jacobi = s.algorithm == "jacobi"
+        try:
+            self._initialize()
+            while True:
+                t = t0 + k * h
+                for f in before:
+                    f(t)
+                if exchange is not None:
+                    if len(meas_slots):
+                        np.take(bus, meas_slots, out=measured)
+                    exchange(t, measured, commands)
+                    if cmd_contig:
+                        bus[c0:c1] = commands
+                    else:
+                        bus[cmd_slots] = commands
+                    for f in after:
+                        f(t)
+                if k % every == 0:
+                    np.take(bus, rec_slots, out=rec[row])
+                    row += 1
+                if k >= n_steps:
+                    break
+                if jacobi:
+                    for f in pre:
+                        f(t)
+                    for stepper, gets in steps:
+                        stepper(t)
+                        for g in gets:
+                            g(t)
+                else:
+                    for stepper, sets, gets in steps:
+                        for f in sets:
+                            f(t)
+                        stepper(t)
+                        for g in gets:
+                            g(t)
+                k += 1
+                if progress is not None and k % report == 0:
+                    progress(k, n_steps)
+        except CallFailed as exc:
+            inst = self.instances[exc.instance]
+            inst.failed_status = max(inst.failed_status, exc.status)
+            failure = StepError(exc.instance, exc.function, exc.status, t, k, list(inst.log))
+            logger.error("%s", failure)
+        wall = _time.perf_counter() - wall0
+        if progress is not None and failure is None:
+            progress(n_steps, n_steps)
+        result = RunResult(
+            time=times[:row].copy(),
+            columns=list(self.record_columns),
+            data=rec[:row].copy(),
+            metadata=self._metadata(port, n_steps, k, wall, failure, metadata),
+            complete=failure is None,
+        )
+        if out_dir is not None:
+            result.save(out_dir)
+        if failure is not None:
+            failure.result = result
+            failure.saved_to = str(out_dir) if out_dir is not None else None
+            raise failure
+        return result
+
+    def _metadata(self, port, n_steps, k, wall, failure, extra) -> dict[str, Any]:
+        s = self.settings
+        sysdef = self.checked.system
+        fmus = {}
+        for name, fmu in self.checked.files.items():
+            fmus[name] = {
+                "fmu": sysdef.components[name].fmu,
+                "file": str(fmu.path),
+                "model_name": fmu.model_name,
+                "fmi_version": fmu.model_description.fmiVersion,
+                "sha256": fmu.sha256,
+                "start_values": self.checked.starts.get(name, {}),
+            }
+        seeds = {f"{n}.{v}": val for n, st in self.checked.starts.items() for v, val in st.items()
+                 if v == "seed" or v.endswith(".seed")}
+        meta: dict[str, Any] = {
+            "system": sysdef.name,
+            "package_version": _package_version(),
+            "master": {
+                "algorithm": s.algorithm,
+                "step_size": s.step_size,
+                "start_time": s.start_time,
+                "stop_time": s.start_time + n_steps * s.step_size,
+                "record_every": s.record_every,
+                "communication_order": self.graph.communication_order,
+                "gauss_seidel_order": self.graph.gauss_seidel_order,
+            },
+            "fmus": fmus,
+            "connections": [[c.source, c.target] for c in sysdef.connections],
+            "controller": {
+                "type": type(port).__name__ if port is not None else None,
+                "measured": sysdef.measured,
+                "commands": sysdef.commands,
+            },
+            "seeds": seeds,
+            "steps_done": k,
+            "wall_time_s": wall,
+            "us_per_step": 1e6 * wall / max(k, 1),
+            "real_time_factor": (k * s.step_size) / wall if wall > 0 else None,
+        }
+        if failure is not None:
+            meta["failure"] = {
+                "instance": failure.instance, "function": failure.function, "status": failure.status,
+                "time": failure.time, "step": failure.step, "fmu_log": failure.fmu_log,
+            }
+        if extra:
+            meta.update(extra)
+        return meta
+
+    # -- teardown -------------------------------------------------------------------------------
+    def close(self) -> None:
+        """Terminate and free every instance and delete the extracted FMUs."""
+        for inst in self.instances.values():
+            inst.terminate()
+            inst.free()
+        self.instances = {}
+        shutil.rmtree(self._tmp, ignore_errors=True)
+
+    def __enter__(self) -> "Master":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def run_system(
+    system: System | CheckedSystem,
+    port: ControllerPort | None = None,
+    out_dir: str | Path | None = None,
+    **kwargs: Any,
+) -> RunResult:
+    """Check, load, run and close in one call (see `Master.run` for ``kwargs``)."""
+    with Master(system) as master:
+        return master.run(port, out_dir=out_dir, **kwargs)
+
+
+__all__ = ["Master", "run_system", "FmuFile"]

@@ -1,0 +1,130 @@
+"""Recorded results of a run and their files.
+
+A run folder holds ``results.npz`` (one float64 array per recorded column, plus ``time``; Boolean
+and Int32 signals are stored as float64, their declared types are in the metadata) and
+``run.json`` (FMU names and sha256 checksums, start values, seeds, package version, master
+settings, timing, outcome). Both are written to a temporary file first and moved into place with
+``os.replace``, so a killed run never leaves a half-written file.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cosim.errors import CosimError
+
+logger = logging.getLogger(__name__)
+
+RESULTS_FILE = "results.npz"
+METADATA_FILE = "run.json"
+
+
+@dataclass
+class RunResult:
+    """Time series recorded by the master plus run metadata.
+
+    Attributes
+    ----------
+    time : numpy.ndarray
+        Recorded communication points [s], shape (n,).
+    columns : list of str
+        Column names (``instance.variable``; controller commands as ``port.<name>``).
+    data : numpy.ndarray
+        Shape (n, len(columns)), float64.
+    metadata : dict
+        See the module docstring.
+    complete : bool
+        False when the run stopped early (the data ends at the failure).
+    """
+
+    time: np.ndarray
+    columns: list[str]
+    data: np.ndarray
+    metadata: dict[str, Any] = field(default_factory=dict)
+    complete: bool = True
+
+    def __getitem__(self, column: str) -> np.ndarray:
+        """The recorded series ``column`` (``"time"`` gives the time axis)."""
+        if column == "time":
+            return self.time
+        try:
+            return self.data[:, self.columns.index(column)]
+        except ValueError:
+            raise KeyError(f"'{column}' was not recorded; recorded: {', '.join(self.columns)}") from None
+
+    def save(self, folder: str | Path) -> Path:
+        """Write ``results.npz`` and ``run.json`` into ``folder`` (created), atomically.
+
+        Returns
+        -------
+        pathlib.Path
+            The folder.
+        """
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        arrays = {"time": self.time}
+        for i, name in enumerate(self.columns):
+            arrays[name] = self.data[:, i]
+        _atomic_write(folder / RESULTS_FILE, lambda f: np.savez(f, **arrays), binary=True)
+        meta = dict(self.metadata)
+        meta["complete"] = self.complete
+        meta["columns"] = list(self.columns)
+        meta["rows"] = int(len(self.time))
+        _atomic_write(
+            folder / METADATA_FILE,
+            lambda f: f.write(json.dumps(meta, indent=2, default=_json_default)),
+            binary=False,
+        )
+        logger.info("saved %d rows x %d columns to %s", len(self.time), len(self.columns), folder)
+        return folder
+
+
+def load_run(folder: str | Path) -> RunResult:
+    """Read a run folder written by `RunResult.save`."""
+    folder = Path(folder)
+    try:
+        meta = json.loads((folder / METADATA_FILE).read_text())
+        with np.load(folder / RESULTS_FILE) as npz:
+            time = npz["time"]
+            cols = list(meta["columns"])
+            data = np.column_stack([npz[c] for c in cols]) if cols else np.empty((len(time), 0))
+    except (OSError, KeyError, ValueError) as exc:
+        raise CosimError(f"{folder} is not a readable run folder ({exc})") from exc
+    return RunResult(time, cols, data, meta, bool(meta.get("complete", True)))
+
+
+def _atomic_write(path: Path, write, binary: bool) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb" if binary else "w") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, (np.floating, np.integer)):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, (Path, bytes)):
+        return str(obj)
+    return repr(obj)

@@ -1,0 +1,420 @@
+"""A co-simulation system: FMU instances, start values, connections, controller port, recording.
+
+Build one in Python::
+
+    sys = (System("demo", step_size=0.002, stop_time=1.0)
+           .add_fmu("amp", "MotorAmplifier", start={"n": 50.0})
+           .add_fmu("plant", "FlexLink1DOF")
+           .connect("amp.tau", "plant.tau")
+           .measure("theta_m", "plant.theta_m")
+           .command("q", "amp.u")
+           .record("plant.theta_l"))
+    checked = sys.check()          # every definition error is raised here, before anything runs
+
+or load the same from TOML with `cosim.system_toml.load_system` (format: ``docs/systems.md``).
+An ``fmu`` is either a path to a ``.fmu`` file (relative paths are relative to ``base_dir``) or the
+name of one of our built-in models, resolved with ``fmus.path(name, fmi=...)``.
+"""
+
+from __future__ import annotations
+
+import copy
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from cosim.errors import FmuFileError, SystemDefinitionError
+from cosim.fmu_file import SIGNAL_TYPES, FmuFile, VariableInfo
+
+logger = logging.getLogger(__name__)
+
+ALGORITHMS = ("gauss-seidel", "jacobi")
+#: Instance name reserved for the controller port in recorded column names (``port.q1``).
+PORT_NAME = "port"
+
+
+@dataclass
+class Component:
+    """One FMU instance of a system."""
+
+    name: str
+    fmu: str
+    fmi: int | None = None
+    start: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Connection:
+    """An output ``source`` (``"instance.variable"``) feeding an input ``target``."""
+
+    source: str
+    target: str
+
+
+@dataclass
+class MasterSettings:
+    """Settings of the fixed-step master.
+
+    Attributes
+    ----------
+    step_size : float
+        Communication step Ts [s]; the controller port is exchanged once per step.
+    stop_time : float
+        End of the run [s].
+    start_time : float
+        Start of the run [s].
+    algorithm : str
+        ``"gauss-seidel"`` (sequential, newest values, order from the dependency graph unless
+        ``order`` is given) or ``"jacobi"`` (all FMUs step in parallel from the same inputs).
+    order : list of str or None
+        Explicit Gauss-Seidel stepping order (instance names), overriding the derived one.
+    record_every : int
+        Record every k-th communication point.
+    """
+
+    step_size: float
+    stop_time: float
+    start_time: float = 0.0
+    algorithm: str = "gauss-seidel"
+    order: list[str] | None = None
+    record_every: int = 1
+
+
+def split_ref(ref: str, what: str) -> tuple[str, str]:
+    """Split ``"instance.variable"`` (the variable may itself contain dots)."""
+    if not isinstance(ref, str) or "." not in ref:
+        raise SystemDefinitionError(
+            f"{what} {ref!r} must be written 'instance.variable' (e.g. 'plant.theta1')"
+        )
+    inst, var = ref.split(".", 1)
+    return inst, var
+
+
+class System:
+    """Declarative description of a co-simulation system (see the module docstring).
+
+    Parameters
+    ----------
+    name : str
+        Name of the system (used for run folders and metadata).
+    step_size, stop_time, start_time, algorithm, order, record_every
+        See `MasterSettings`.
+    base_dir : path, optional
+        Folder relative FMU paths are resolved against (the TOML file's folder).
+    """
+
+    def __init__(
+        self,
+        name: str,
+        step_size: float,
+        stop_time: float,
+        start_time: float = 0.0,
+        algorithm: str = "gauss-seidel",
+        order: list[str] | None = None,
+        record_every: int = 1,
+        base_dir: str | Path | None = None,
+    ) -> None:
+        self.name = name
+        self.settings = MasterSettings(step_size, stop_time, start_time, algorithm, order, record_every)
+        self.base_dir = Path(base_dir) if base_dir is not None else Path.cwd()
+        self.components: dict[str, Component] = {}
+        self.connections: list[Connection] = []
+        self.measured: dict[str, str] = {}
+        self.commands: dict[str, str] = {}
+        self.recorded: list[str] = []
+        self.description = ""
+
+    # -- builder API -----------------------------------------------------------------------
+    def add_fmu(
+        self, name: str, fmu: str | Path, start: dict[str, Any] | None = None, fmi: int | None = None
+    ) -> "System":
+        """Add an FMU instance ``name`` from a ``.fmu`` path or a built-in model name."""
+        if not name or "." in name or name == PORT_NAME:
+            raise SystemDefinitionError(
+                f"instance name {name!r} is invalid: use a non-empty name without dots, not "
+                f"'{PORT_NAME}'"
+            )
+        if name in self.components:
+            raise SystemDefinitionError(f"instance '{name}' is declared twice; rename one of them")
+        if fmi not in (None, 2, 3):
+            raise SystemDefinitionError(f"instance '{name}': fmi = {fmi!r}; use 2 or 3")
+        self.components[name] = Component(name, str(fmu), fmi, dict(start or {}))
+        return self
+
+    def set_start(self, ref: str, value: Any) -> "System":
+        """Set the start value of ``"instance.variable"`` (a parameter or an input)."""
+        inst, var = split_ref(ref, "start value")
+        if inst not in self.components:
+            raise SystemDefinitionError(f"start value {ref!r}: no instance '{inst}' in the system")
+        self.components[inst].start[var] = value
+        return self
+
+    def connect(self, source: str, target: str) -> "System":
+        """Connect output ``source`` to input ``target`` (both ``"instance.variable"``)."""
+        self.connections.append(Connection(source, target))
+        return self
+
+    def measure(self, signal: str, ref: str) -> "System":
+        """Expose output ``ref`` to the controller as measured signal ``signal``."""
+        if signal in self.measured:
+            raise SystemDefinitionError(f"measured signal '{signal}' is mapped twice")
+        self.measured[signal] = ref
+        return self
+
+    def command(self, signal: str, ref: str) -> "System":
+        """Apply the controller command ``signal`` to input ``ref`` (zero-order hold)."""
+        if signal in self.commands:
+            raise SystemDefinitionError(f"command '{signal}' is mapped twice")
+        self.commands[signal] = ref
+        return self
+
+    def record(self, *refs: str) -> "System":
+        """Record these ``"instance.variable"`` values (controller commands are always recorded)."""
+        for ref in refs:
+            if ref not in self.recorded:
+                self.recorded.append(ref)
+        return self
+
+    def copy(self) -> "System":
+        """A deep copy (to vary start values without touching the original)."""
+        return copy.deepcopy(self)
+
+    # -- checking ---------------------------------------------------------------------------
+    def resolve_fmu(self, comp: Component) -> Path:
+        """Path of the ``.fmu`` of a component (built-in names are built on demand by ``fmus``)."""
+        text = comp.fmu
+        if text.endswith(".fmu") or "/" in text or "\\" in text:
+            path = Path(text).expanduser()
+            return path if path.is_absolute() else (self.base_dir / path)
+        try:
+            import fmus  # noqa: PLC0415  (optional until the FMU layer is installed)
+
+            resolve = fmus.path
+        except (ImportError, AttributeError) as exc:
+            raise FmuFileError(
+                f"instance '{comp.name}': '{text}' is not a file path and the built-in FMU "
+                f"package is not available ({exc}); give a path to a .fmu file"
+            ) from exc
+        try:
+            return Path(resolve(text, fmi=comp.fmi or 2))
+        except Exception as exc:
+            raise FmuFileError(
+                f"instance '{comp.name}': cannot provide built-in FMU '{text}' (FMI "
+                f"{comp.fmi or 2}): {exc}"
+            ) from exc
+
+    def check(self) -> "CheckedSystem":
+        """Open every FMU and check every start value, connection, port signal and recording.
+
+        Returns
+        -------
+        CheckedSystem
+
+        Raises
+        ------
+        FmuFileError
+            An FMU cannot be opened (see `cosim.fmu_file.FmuFile.open`).
+        SystemDefinitionError
+            Any inconsistency, with a message naming the instances and variables.
+        """
+        s = self.settings
+        if s.algorithm not in ALGORITHMS:
+            raise SystemDefinitionError(
+                f"system '{self.name}': algorithm {s.algorithm!r} unknown; use one of {ALGORITHMS}"
+            )
+        if not (s.step_size > 0.0):
+            raise SystemDefinitionError(f"system '{self.name}': step_size must be > 0, got {s.step_size}")
+        if not (s.stop_time > s.start_time):
+            raise SystemDefinitionError(
+                f"system '{self.name}': stop_time ({s.stop_time}) must be after start_time ({s.start_time})"
+            )
+        if int(s.record_every) != s.record_every or s.record_every < 1:
+            raise SystemDefinitionError(f"record_every must be an integer >= 1, got {s.record_every}")
+        if not self.components:
+            raise SystemDefinitionError(f"system '{self.name}' has no FMU instances")
+        files: dict[str, FmuFile] = {}
+        for comp in self.components.values():
+            path = self.resolve_fmu(comp)
+            fmu = FmuFile.open(path)
+            if comp.fmi is not None and comp.fmi != fmu.fmi_version:
+                raise SystemDefinitionError(
+                    f"instance '{comp.name}': fmi = {comp.fmi} declared but {path.name} is FMI "
+                    f"{fmu.fmi_version}.0"
+                )
+            files[comp.name] = fmu
+        checked = CheckedSystem(self, files)
+        checked.validate()
+        return checked
+
+
+class CheckedSystem:
+    """A `System` whose FMUs are opened and whose definition passed every check.
+
+    Attributes
+    ----------
+    system : System
+    files : dict of str to FmuFile
+    starts : dict of str to dict of str to object
+        Start values per instance, coerced to the variables' types.
+    """
+
+    def __init__(self, system: System, files: dict[str, FmuFile]) -> None:
+        self.system = system
+        self.files = files
+        self.starts: dict[str, dict[str, Any]] = {}
+
+    @property
+    def name(self) -> str:
+        """System name."""
+        return self.system.name
+
+    @property
+    def settings(self) -> MasterSettings:
+        """The master settings."""
+        return self.system.settings
+
+    def var(self, ref: str, what: str) -> tuple[str, VariableInfo]:
+        """Resolve ``"instance.variable"`` to (instance, VariableInfo) or raise a clear error."""
+        inst, name = split_ref(ref, what)
+        if inst not in self.files:
+            known = ", ".join(self.files)
+            raise SystemDefinitionError(f"{what} {ref!r}: no instance '{inst}' (instances: {known})")
+        try:
+            return inst, self.files[inst].variable(name, inst)
+        except KeyError as exc:
+            raise SystemDefinitionError(f"{what} {ref!r}: {exc.args[0]}") from None
+
+    def validate(self) -> None:
+        """Run every check (called by `System.check`)."""
+        sysdef = self.system
+        for comp in sysdef.components.values():
+            self.starts[comp.name] = {
+                name: _coerce_start(self, comp.name, name, value) for name, value in comp.start.items()
+            }
+        driven: dict[str, str] = {}
+        for conn in sysdef.connections:
+            src_inst, src = self.var(conn.source, "connection source")
+            dst_inst, dst = self.var(conn.target, "connection target")
+            what = f"connection {conn.source} -> {conn.target}"
+            if src.causality != "output":
+                raise SystemDefinitionError(
+                    f"{what}: '{conn.source}' is a {src.causality}, not an output; connect from an output"
+                )
+            _check_target(what, conn.target, dst)
+            if src_inst == dst_inst:
+                logger.debug("%s connects an instance to itself", what)
+            _check_signal(what, conn.source, src, conn.target, dst)
+            if conn.target in driven:
+                raise SystemDefinitionError(
+                    f"input '{conn.target}' is connected twice (from {driven[conn.target]} and "
+                    f"{conn.source}); an input takes exactly one source"
+                )
+            driven[conn.target] = conn.source
+        for signal, ref in sysdef.measured.items():
+            _, v = self.var(ref, f"measured signal '{signal}' ->")
+            if v.causality != "output":
+                raise SystemDefinitionError(
+                    f"measured signal '{signal}' -> {ref!r} is a {v.causality}; map it to an output"
+                )
+            if v.type not in SIGNAL_TYPES:
+                raise SystemDefinitionError(
+                    f"measured signal '{signal}' -> {ref!r} is {v.type}; only {SIGNAL_TYPES} are supported"
+                )
+        for signal, ref in sysdef.commands.items():
+            what = f"command '{signal}' -> {ref!r}"
+            _, v = self.var(ref, f"command '{signal}' ->")
+            _check_target(what, ref, v)
+            if v.type != "Float64":
+                raise SystemDefinitionError(
+                    f"{what}: the input is {v.type}; controller commands are Float64 (voltages)"
+                )
+            if ref in driven:
+                raise SystemDefinitionError(
+                    f"input {ref!r} is connected twice (from {driven[ref]} and controller command "
+                    f"'{signal}'); an input takes exactly one source"
+                )
+            driven[ref] = f"controller command '{signal}'"
+        for ref in sysdef.recorded:
+            _, v = self.var(ref, "recorded variable")
+            if v.type not in SIGNAL_TYPES:
+                raise SystemDefinitionError(
+                    f"recorded variable {ref!r} is {v.type}; only {SIGNAL_TYPES} can be recorded"
+                )
+        order = sysdef.settings.order
+        if order is not None:
+            if sorted(order) != sorted(self.files):
+                raise SystemDefinitionError(
+                    f"order {order} must list every instance exactly once: {sorted(self.files)}"
+                )
+        from cosim.graph import DependencyGraph  # noqa: PLC0415 (graph imports this module)
+
+        DependencyGraph(self)  # raises AlgebraicLoopError
+
+
+def _check_target(what: str, ref: str, dst: VariableInfo) -> None:
+    if dst.causality != "input":
+        raise SystemDefinitionError(
+            f"{what}: '{ref}' is a {dst.causality}, not an input; only inputs can be driven"
+        )
+
+
+def _check_signal(what: str, src_ref: str, src: VariableInfo, dst_ref: str, dst: VariableInfo) -> None:
+    if src.type not in SIGNAL_TYPES or dst.type not in SIGNAL_TYPES:
+        raise SystemDefinitionError(
+            f"{what}: {src.type} -> {dst.type}; only {', '.join(SIGNAL_TYPES)} signals can be connected"
+        )
+    if src.type != dst.type:
+        raise SystemDefinitionError(
+            f"{what}: type mismatch, output '{src_ref}' is {src.type} but input '{dst_ref}' is "
+            f"{dst.type}; insert a conversion or connect a variable of the same type"
+        )
+    if src.unit and dst.unit and src.unit != dst.unit:
+        same_base = (
+            src.base_unit is not None and dst.base_unit is not None and src.base_unit == dst.base_unit
+        )
+        if not same_base:
+            base = ""
+            if src.base_unit is not None and dst.base_unit is not None:
+                base = f" (base units {src.base_unit} vs {dst.base_unit})"
+            raise SystemDefinitionError(
+                f"{what}: unit mismatch, output '{src_ref}' is in {src.unit} but input '{dst_ref}' "
+                f"expects {dst.unit}{base}; connect a variable of the same quantity"
+            )
+    elif src.unit and dst.unit and src.base_unit and dst.base_unit and src.base_unit != dst.base_unit:
+        raise SystemDefinitionError(
+            f"{what}: both in '{src.unit}' but the FMUs declare different base units "
+            f"({src.base_unit} vs {dst.base_unit})"
+        )
+
+
+def _coerce_start(checked: CheckedSystem, inst: str, name: str, value: Any) -> Any:
+    ref = f"{inst}.{name}"
+    _, v = checked.var(ref, "start value")
+    if v.causality not in ("parameter", "input") or v.variability == "constant":
+        raise SystemDefinitionError(
+            f"start value {ref!r}: the variable is a {v.variability} {v.causality}; only parameters "
+            "and inputs take start values"
+        )
+    kind = v.type
+    if kind in ("Float64", "Float32"):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise SystemDefinitionError(f"start value {ref!r} = {value!r}: {kind} expects a number")
+        return float(value)
+    if kind in ("Int32", "Int64", "Int16", "Int8", "UInt8", "UInt16", "UInt32", "UInt64"):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise SystemDefinitionError(
+                f"start value {ref!r} = {value!r}: {kind} expects an integer (no decimal point)"
+            )
+        if kind == "Int32" and not -(2**31) <= value < 2**31:
+            raise SystemDefinitionError(f"start value {ref!r} = {value}: out of the Int32 range")
+        return int(value)
+    if kind == "Boolean":
+        if not isinstance(value, bool):
+            raise SystemDefinitionError(f"start value {ref!r} = {value!r}: Boolean expects true/false")
+        return value
+    if kind == "String":
+        if not isinstance(value, str):
+            raise SystemDefinitionError(f"start value {ref!r} = {value!r}: String expects a string")
+        return value
+    raise SystemDefinitionError(f"start value {ref!r}: variables of type {kind} are not supported")

@@ -1,0 +1,622 @@
+/*
+ * fmi3Functions.c -- FMI 3.0 co-simulation interface: a thin wrapper over instance.c.
+ * Every FMI 3.0 function is exported (masters resolve all symbols); those outside
+ * co-simulation without event mode return fmi3Error with a message saying why.
+ *
+ * Symbols are not prefixed: fmi3Functions.h prefixes them only when FMI3_FUNCTION_PREFIX is
+ * defined, which we do only for static linking (FLX_ENABLE_PREFIX without DISABLE_PREFIX).
+ */
+#include <stdlib.h>
+#include <string.h>
+
+#include "variables.h"
+
+#if defined(FLX_ENABLE_PREFIX) && !defined(DISABLE_PREFIX)
+#define FLX_PASTE2(a, b) a##b
+#define FLX_PASTE(a, b) FLX_PASTE2(a, b)
+#define FMI3_FUNCTION_PREFIX FLX_PASTE(MODEL_IDENTIFIER, _)
+#endif
+
+#include "fmi3Functions.h" /* from fmpy's c-code folder; never copied into the repository */
+#include "instance.h"
+
+#define INST ((ModelInstance *)instance)
+#define CHECK_INSTANCE()                                                                           \
+    do {                                                                                           \
+        if (!instance) {                                                                           \
+            return fmi3Error;                                                                      \
+        }                                                                                          \
+    } while (0)
+
+typedef struct {
+    fmi3InstanceEnvironment environment;
+    fmi3LogMessageCallback log_message;
+} Fmi3Context;
+
+static void fmi3_log_sink(ModelInstance *inst, FlxStatus status, const char *category,
+                          const char *message) {
+    Fmi3Context *ctx = (Fmi3Context *)inst->wrapper_context;
+    if (ctx && ctx->log_message) {
+        ctx->log_message(ctx->environment, (fmi3Status)status, category, message);
+    }
+}
+
+/* ---- inquire version, logging ---------------------------------------------------------- */
+
+const char *fmi3GetVersion(void) { return fmi3Version; }
+
+fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, size_t nCategories,
+                               const fmi3String categories[]) {
+    CHECK_INSTANCE();
+    return (fmi3Status)flx_set_debug_logging(INST, "fmi3SetDebugLogging", loggingOn, nCategories,
+                                             categories);
+}
+
+/* ---- instantiation ------------------------------------------------------------------------ */
+
+fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String instantiationToken,
+                                          fmi3String resourcePath, fmi3Boolean visible,
+                                          fmi3Boolean loggingOn,
+                                          fmi3InstanceEnvironment instanceEnvironment,
+                                          fmi3LogMessageCallback logMessage) {
+    (void)instanceName, (void)instantiationToken, (void)resourcePath, (void)visible,
+        (void)loggingOn;
+    if (logMessage) {
+        logMessage(instanceEnvironment, fmi3Error, "logStatusError",
+                   "fmi3InstantiateModelExchange: " MODEL_NAME
+                   " supports co-simulation only (use fmi3InstantiateCoSimulation)");
+    }
+    return NULL;
+}
+
+fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken,
+                                         fmi3String resourcePath, fmi3Boolean visible,
+                                         fmi3Boolean loggingOn, fmi3Boolean eventModeUsed,
+                                         fmi3Boolean earlyReturnAllowed,
+                                         const fmi3ValueReference requiredIntermediateVariables[],
+                                         size_t nRequiredIntermediateVariables,
+                                         fmi3InstanceEnvironment instanceEnvironment,
+                                         fmi3LogMessageCallback logMessage,
+                                         fmi3IntermediateUpdateCallback intermediateUpdate) {
+    Fmi3Context *ctx;
+    ModelInstance *inst;
+    (void)visible, (void)earlyReturnAllowed, (void)requiredIntermediateVariables,
+        (void)intermediateUpdate;
+    if (eventModeUsed) {
+        if (logMessage) {
+            logMessage(instanceEnvironment, fmi3Error, "logStatusError",
+                       "fmi3InstantiateCoSimulation: " MODEL_NAME
+                       " has no event mode (hasEventMode=false): pass eventModeUsed=false");
+        }
+        return NULL;
+    }
+    if (nRequiredIntermediateVariables > 0) {
+        if (logMessage) {
+            logMessage(instanceEnvironment, fmi3Error, "logStatusError",
+                       "fmi3InstantiateCoSimulation: " MODEL_NAME
+                       " provides no intermediate updates: pass no requiredIntermediateVariables");
+        }
+        return NULL;
+    }
+    ctx = (Fmi3Context *)calloc(1, sizeof *ctx);
+    if (!ctx) {
+        return NULL;
+    }
+    ctx->environment = instanceEnvironment;
+    ctx->log_message = logMessage;
+    inst = flx_instantiate(3, instanceName, instantiationToken, resourcePath, loggingOn,
+                           fmi3_log_sink, ctx);
+    if (!inst) {
+        if (logMessage && (!instantiationToken || strcmp(instantiationToken, INSTANTIATION_TOKEN))) {
+            logMessage(instanceEnvironment, fmi3Error, "logStatusError",
+                       "fmi3InstantiateCoSimulation: instantiationToken mismatch for " MODEL_NAME
+                       ": expected " INSTANTIATION_TOKEN " (rebuild the FMU)");
+        }
+        free(ctx);
+        return NULL;
+    }
+    return inst;
+}
+
+fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName,
+                                               fmi3String instantiationToken,
+                                               fmi3String resourcePath, fmi3Boolean visible,
+                                               fmi3Boolean loggingOn,
+                                               fmi3InstanceEnvironment instanceEnvironment,
+                                               fmi3LogMessageCallback logMessage,
+                                               fmi3ClockUpdateCallback clockUpdate,
+                                               fmi3LockPreemptionCallback lockPreemption,
+                                               fmi3UnlockPreemptionCallback unlockPreemption) {
+    (void)instanceName, (void)instantiationToken, (void)resourcePath, (void)visible,
+        (void)loggingOn, (void)clockUpdate, (void)lockPreemption, (void)unlockPreemption;
+    if (logMessage) {
+        logMessage(instanceEnvironment, fmi3Error, "logStatusError",
+                   "fmi3InstantiateScheduledExecution: " MODEL_NAME
+                   " supports co-simulation only (use fmi3InstantiateCoSimulation)");
+    }
+    return NULL;
+}
+
+void fmi3FreeInstance(fmi3Instance instance) {
+    ModelInstance *inst = INST;
+    void *ctx;
+    if (!inst) {
+        return;
+    }
+    ctx = inst->wrapper_context;
+    flx_free_instance(inst);
+    free(ctx);
+}
+
+/* ---- enter and exit initialization mode, terminate and reset ----------------------------- */
+
+fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean toleranceDefined,
+                                       fmi3Float64 tolerance, fmi3Float64 startTime,
+                                       fmi3Boolean stopTimeDefined, fmi3Float64 stopTime) {
+    (void)toleranceDefined, (void)tolerance;
+    CHECK_INSTANCE();
+    return (fmi3Status)flx_enter_initialization(INST, "fmi3EnterInitializationMode", startTime,
+                                                stopTimeDefined, stopTime);
+}
+
+fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
+    CHECK_INSTANCE();
+    return (fmi3Status)flx_exit_initialization(INST, "fmi3ExitInitializationMode");
+}
+
+fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
+    CHECK_INSTANCE();
+    return (fmi3Status)flx_unsupported(INST, "fmi3EnterEventMode", "hasEventMode is false");
+}
+
+fmi3Status fmi3Terminate(fmi3Instance instance) {
+    CHECK_INSTANCE();
+    return (fmi3Status)flx_terminate(INST, "fmi3Terminate");
+}
+
+fmi3Status fmi3Reset(fmi3Instance instance) {
+    CHECK_INSTANCE();
+    return (fmi3Status)flx_reset(INST, "fmi3Reset");
+}
+
+/* ---- getting and setting variable values ------------------------------------------------------ */
+
+static fmi3Status check_counts(ModelInstance *inst, const char *function, size_t nvr,
+                               size_t nValues) {
+    if (nvr != nValues) {
+        return (fmi3Status)flx_fail(inst,
+                                    "%s: nValues = %u but nValueReferences = %u: expected equal "
+                                    "counts (all variables of %s are scalars)",
+                                    function, (unsigned)nValues, (unsigned)nvr, MODEL_NAME);
+    }
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                          size_t nValueReferences, fmi3Float64 values[], size_t nValues) {
+    CHECK_INSTANCE();
+    if (check_counts(INST, "fmi3GetFloat64", nValueReferences, nValues) != fmi3OK) {
+        return fmi3Error;
+    }
+    return (fmi3Status)flx_get_float64(INST, "fmi3GetFloat64", valueReferences, nValueReferences,
+                                       values);
+}
+
+fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                          size_t nValueReferences, const fmi3Float64 values[], size_t nValues) {
+    CHECK_INSTANCE();
+    if (check_counts(INST, "fmi3SetFloat64", nValueReferences, nValues) != fmi3OK) {
+        return fmi3Error;
+    }
+    return (fmi3Status)flx_set_float64(INST, "fmi3SetFloat64", valueReferences, nValueReferences,
+                                       values);
+}
+
+fmi3Status fmi3GetInt32(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                        size_t nValueReferences, fmi3Int32 values[], size_t nValues) {
+    CHECK_INSTANCE();
+    if (check_counts(INST, "fmi3GetInt32", nValueReferences, nValues) != fmi3OK) {
+        return fmi3Error;
+    }
+    return (fmi3Status)flx_get_int32(INST, "fmi3GetInt32", valueReferences, nValueReferences,
+                                     values);
+}
+
+fmi3Status fmi3SetInt32(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                        size_t nValueReferences, const fmi3Int32 values[], size_t nValues) {
+    CHECK_INSTANCE();
+    if (check_counts(INST, "fmi3SetInt32", nValueReferences, nValues) != fmi3OK) {
+        return fmi3Error;
+    }
+    return (fmi3Status)flx_set_int32(INST, "fmi3SetInt32", valueReferences, nValueReferences,
+                                     values);
+}
+
+fmi3Status fmi3GetBoolean(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                          size_t nValueReferences, fmi3Boolean values[], size_t nValues) {
+    CHECK_INSTANCE();
+    if (check_counts(INST, "fmi3GetBoolean", nValueReferences, nValues) != fmi3OK) {
+        return fmi3Error;
+    }
+    return (fmi3Status)flx_get_boolean(INST, "fmi3GetBoolean", valueReferences, nValueReferences,
+                                       values);
+}
+
+fmi3Status fmi3SetBoolean(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                          size_t nValueReferences, const fmi3Boolean values[], size_t nValues) {
+    CHECK_INSTANCE();
+    if (check_counts(INST, "fmi3SetBoolean", nValueReferences, nValues) != fmi3OK) {
+        return fmi3Error;
+    }
+    return (fmi3Status)flx_set_boolean(INST, "fmi3SetBoolean", valueReferences, nValueReferences,
+                                       values);
+}
+
+fmi3Status fmi3GetString(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                         size_t nValueReferences, fmi3String values[], size_t nValues) {
+    CHECK_INSTANCE();
+    if (check_counts(INST, "fmi3GetString", nValueReferences, nValues) != fmi3OK) {
+        return fmi3Error;
+    }
+    return (fmi3Status)flx_get_string(INST, "fmi3GetString", valueReferences, nValueReferences,
+                                      values);
+}
+
+fmi3Status fmi3SetString(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                         size_t nValueReferences, const fmi3String values[], size_t nValues) {
+    CHECK_INSTANCE();
+    if (check_counts(INST, "fmi3SetString", nValueReferences, nValues) != fmi3OK) {
+        return fmi3Error;
+    }
+    return (fmi3Status)flx_set_string(INST, "fmi3SetString", valueReferences, nValueReferences,
+                                      values);
+}
+
+/* Types the models do not use: an empty request is fine, anything else is an error. */
+#define NO_VARIABLES_OF_TYPE(fn, type_name)                                                        \
+    CHECK_INSTANCE();                                                                              \
+    (void)valueReferences;                                                                         \
+    if (nValueReferences == 0) {                                                                   \
+        return fmi3OK;                                                                             \
+    }                                                                                              \
+    return (fmi3Status)flx_fail(INST, "%s: %s has no " type_name " variables (value reference %u)", \
+                                #fn, MODEL_NAME, (unsigned)valueReferences[0])
+
+#define GETTER(fn, T, type_name)                                                                   \
+    fmi3Status fn(fmi3Instance instance, const fmi3ValueReference valueReferences[],               \
+                  size_t nValueReferences, T values[], size_t nValues) {                           \
+        (void)values, (void)nValues;                                                               \
+        NO_VARIABLES_OF_TYPE(fn, type_name);                                                       \
+    }
+#define SETTER(fn, T, type_name)                                                                   \
+    fmi3Status fn(fmi3Instance instance, const fmi3ValueReference valueReferences[],               \
+                  size_t nValueReferences, const T values[], size_t nValues) {                     \
+        (void)values, (void)nValues;                                                               \
+        NO_VARIABLES_OF_TYPE(fn, type_name);                                                       \
+    }
+
+GETTER(fmi3GetFloat32, fmi3Float32, "Float32")
+GETTER(fmi3GetInt8, fmi3Int8, "Int8")
+GETTER(fmi3GetUInt8, fmi3UInt8, "UInt8")
+GETTER(fmi3GetInt16, fmi3Int16, "Int16")
+GETTER(fmi3GetUInt16, fmi3UInt16, "UInt16")
+GETTER(fmi3GetUInt32, fmi3UInt32, "UInt32")
+GETTER(fmi3GetInt64, fmi3Int64, "Int64")
+GETTER(fmi3GetUInt64, fmi3UInt64, "UInt64")
+SETTER(fmi3SetFloat32, fmi3Float32, "Float32")
+SETTER(fmi3SetInt8, fmi3Int8, "Int8")
+SETTER(fmi3SetUInt8, fmi3UInt8, "UInt8")
+SETTER(fmi3SetInt16, fmi3Int16, "Int16")
+SETTER(fmi3SetUInt16, fmi3UInt16, "UInt16")
+SETTER(fmi3SetUInt32, fmi3UInt32, "UInt32")
+SETTER(fmi3SetInt64, fmi3Int64, "Int64")
+SETTER(fmi3SetUInt64, fmi3UInt64, "UInt64")
+
+fmi3Status fmi3GetBinary(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                         size_t nValueReferences, size_t valueSizes[], fmi3Binary values[],
+                         size_t nValues) {
+    (void)valueSizes, (void)values, (void)nValues;
+    NO_VARIABLES_OF_TYPE(fmi3GetBinary, "Binary");
+}
+
+fmi3Status fmi3SetBinary(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                         size_t nValueReferences, const size_t valueSizes[],
+                         const fmi3Binary values[], size_t nValues) {
+    (void)valueSizes, (void)values, (void)nValues;
+    NO_VARIABLES_OF_TYPE(fmi3SetBinary, "Binary");
+}
+
+fmi3Status fmi3GetClock(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                        size_t nValueReferences, fmi3Clock values[]) {
+    (void)values;
+    NO_VARIABLES_OF_TYPE(fmi3GetClock, "Clock");
+}
+
+fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                        size_t nValueReferences, const fmi3Clock values[]) {
+    (void)values;
+    NO_VARIABLES_OF_TYPE(fmi3SetClock, "Clock");
+}
+
+/* ---- variable dependencies ---------------------------------------------------------------------- */
+
+fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance instance,
+                                               fmi3ValueReference valueReference,
+                                               size_t *nDependencies) {
+    (void)valueReference, (void)nDependencies;
+    CHECK_INSTANCE();
+    return (fmi3Status)flx_unsupported(INST, "fmi3GetNumberOfVariableDependencies",
+                                       "dependencies are declared in the modelDescription.xml");
+}
+
+fmi3Status fmi3GetVariableDependencies(fmi3Instance instance, fmi3ValueReference dependent,
+                                       size_t elementIndicesOfDependent[],
+                                       fmi3ValueReference independents[],
+                                       size_t elementIndicesOfIndependents[],
+                                       fmi3DependencyKind dependencyKinds[], size_t nDependencies) {
+    (void)dependent, (void)elementIndicesOfDependent, (void)independents,
+        (void)elementIndicesOfIndependents, (void)dependencyKinds, (void)nDependencies;
+    CHECK_INSTANCE();
+    return (fmi3Status)flx_unsupported(INST, "fmi3GetVariableDependencies",
+                                       "dependencies are declared in the modelDescription.xml");
+}
+
+/* ---- FMU state -------------------------------------------------------------------------------------- */
+
+fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
+    CHECK_INSTANCE();
+    return (fmi3Status)flx_get_fmu_state(INST, "fmi3GetFMUState", FMUState);
+}
+
+fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState) {
+    CHECK_INSTANCE();
+    return (fmi3Status)flx_set_fmu_state(INST, "fmi3SetFMUState", FMUState);
+}
+
+fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
+    CHECK_INSTANCE();
+    return (fmi3Status)flx_free_fmu_state(INST, "fmi3FreeFMUState", FMUState);
+}
+
+fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState, size_t *size) {
+    (void)FMUState;
+    CHECK_INSTANCE();
+    if (!size) {
+        return (fmi3Status)flx_fail(INST, "fmi3SerializedFMUStateSize: size is NULL");
+    }
+    *size = flx_serialized_state_size();
+    return fmi3OK;
+}
+
+fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState,
+                                 fmi3Byte serializedState[], size_t size) {
+    CHECK_INSTANCE();
+    return (fmi3Status)flx_serialize_fmu_state(INST, "fmi3SerializeFMUState", FMUState,
+                                               serializedState, size);
+}
+
+fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[],
+                                   size_t size, fmi3FMUState *FMUState) {
+    CHECK_INSTANCE();
+    return (fmi3Status)flx_deserialize_fmu_state(INST, "fmi3DeserializeFMUState",
+                                                 serializedState, size, FMUState);
+}
+
+/* ---- partial derivatives --------------------------------------------------------------------------- */
+
+fmi3Status fmi3GetDirectionalDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[],
+                                        size_t nUnknowns, const fmi3ValueReference knowns[],
+                                        size_t nKnowns, const fmi3Float64 seed[], size_t nSeed,
+                                        fmi3Float64 sensitivity[], size_t nSensitivity) {
+    (void)unknowns, (void)nUnknowns, (void)knowns, (void)nKnowns, (void)seed, (void)nSeed,
+        (void)sensitivity, (void)nSensitivity;
+    CHECK_INSTANCE();
+    return (fmi3Status)flx_unsupported(INST, "fmi3GetDirectionalDerivative",
+                                       "providesDirectionalDerivatives is false");
+}
+
+fmi3Status fmi3GetAdjointDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[],
+                                    size_t nUnknowns, const fmi3ValueReference knowns[],
+                                    size_t nKnowns, const fmi3Float64 seed[], size_t nSeed,
+                                    fmi3Float64 sensitivity[], size_t nSensitivity) {
+    (void)unknowns, (void)nUnknowns, (void)knowns, (void)nKnowns, (void)seed, (void)nSeed,
+        (void)sensitivity, (void)nSensitivity;
+    CHECK_INSTANCE();
+    return (fmi3Status)flx_unsupported(INST, "fmi3GetAdjointDerivative",
+                                       "providesAdjointDerivatives is false");
+}
+
+/* ---- configuration mode, clocks, discrete states (not provided) ------------------------------------ */
+
+#define NOT_PROVIDED(fn, reason)                                                                   \
+    CHECK_INSTANCE();                                                                              \
+    return (fmi3Status)flx_unsupported(INST, #fn, reason)
+
+fmi3Status fmi3EnterConfigurationMode(fmi3Instance instance) {
+    NOT_PROVIDED(fmi3EnterConfigurationMode, "the FMU has no structural parameters");
+}
+
+fmi3Status fmi3ExitConfigurationMode(fmi3Instance instance) {
+    NOT_PROVIDED(fmi3ExitConfigurationMode, "the FMU has no structural parameters");
+}
+
+fmi3Status fmi3GetIntervalDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                                  size_t nValueReferences, fmi3Float64 intervals[],
+                                  fmi3IntervalQualifier qualifiers[]) {
+    (void)valueReferences, (void)nValueReferences, (void)intervals, (void)qualifiers;
+    NOT_PROVIDED(fmi3GetIntervalDecimal, "the FMU has no clocks");
+}
+
+fmi3Status fmi3GetIntervalFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                                   size_t nValueReferences, fmi3UInt64 counters[],
+                                   fmi3UInt64 resolutions[], fmi3IntervalQualifier qualifiers[]) {
+    (void)valueReferences, (void)nValueReferences, (void)counters, (void)resolutions,
+        (void)qualifiers;
+    NOT_PROVIDED(fmi3GetIntervalFraction, "the FMU has no clocks");
+}
+
+fmi3Status fmi3GetShiftDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                               size_t nValueReferences, fmi3Float64 shifts[]) {
+    (void)valueReferences, (void)nValueReferences, (void)shifts;
+    NOT_PROVIDED(fmi3GetShiftDecimal, "the FMU has no clocks");
+}
+
+fmi3Status fmi3GetShiftFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                                size_t nValueReferences, fmi3UInt64 counters[],
+                                fmi3UInt64 resolutions[]) {
+    (void)valueReferences, (void)nValueReferences, (void)counters, (void)resolutions;
+    NOT_PROVIDED(fmi3GetShiftFraction, "the FMU has no clocks");
+}
+
+fmi3Status fmi3SetIntervalDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                                  size_t nValueReferences, const fmi3Float64 intervals[]) {
+    (void)valueReferences, (void)nValueReferences, (void)intervals;
+    NOT_PROVIDED(fmi3SetIntervalDecimal, "the FMU has no clocks");
+}
+
+fmi3Status fmi3SetIntervalFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                                   size_t nValueReferences, const fmi3UInt64 counters[],
+                                   const fmi3UInt64 resolutions[]) {
+    (void)valueReferences, (void)nValueReferences, (void)counters, (void)resolutions;
+    NOT_PROVIDED(fmi3SetIntervalFraction, "the FMU has no clocks");
+}
+
+fmi3Status fmi3SetShiftDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                               size_t nValueReferences, const fmi3Float64 shifts[]) {
+    (void)valueReferences, (void)nValueReferences, (void)shifts;
+    NOT_PROVIDED(fmi3SetShiftDecimal, "the FMU has no clocks");
+}
+
+fmi3Status fmi3SetShiftFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                                size_t nValueReferences, const fmi3UInt64 counters[],
+                                const fmi3UInt64 resolutions[]) {
+    (void)valueReferences, (void)nValueReferences, (void)counters, (void)resolutions;
+    NOT_PROVIDED(fmi3SetShiftFraction, "the FMU has no clocks");
+}
+
+fmi3Status fmi3EvaluateDiscreteStates(fmi3Instance instance) {
+    NOT_PROVIDED(fmi3EvaluateDiscreteStates, "hasEventMode is false");
+}
+
+fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discreteStatesNeedUpdate,
+                                    fmi3Boolean *terminateSimulation,
+                                    fmi3Boolean *nominalsOfContinuousStatesChanged,
+                                    fmi3Boolean *valuesOfContinuousStatesChanged,
+                                    fmi3Boolean *nextEventTimeDefined, fmi3Float64 *nextEventTime) {
+    (void)discreteStatesNeedUpdate, (void)terminateSimulation,
+        (void)nominalsOfContinuousStatesChanged, (void)valuesOfContinuousStatesChanged,
+        (void)nextEventTimeDefined, (void)nextEventTime;
+    NOT_PROVIDED(fmi3UpdateDiscreteStates, "hasEventMode is false");
+}
+
+/* ---- model exchange (not provided) ------------------------------------------------------------------ */
+
+#define ME_ONLY(fn) NOT_PROVIDED(fn, "the FMU provides co-simulation only")
+
+fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance) {
+    ME_ONLY(fmi3EnterContinuousTimeMode);
+}
+
+fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance,
+                                       fmi3Boolean noSetFMUStatePriorToCurrentPoint,
+                                       fmi3Boolean *enterEventMode,
+                                       fmi3Boolean *terminateSimulation) {
+    (void)noSetFMUStatePriorToCurrentPoint, (void)enterEventMode, (void)terminateSimulation;
+    ME_ONLY(fmi3CompletedIntegratorStep);
+}
+
+fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time) {
+    (void)time;
+    ME_ONLY(fmi3SetTime);
+}
+
+fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 continuousStates[],
+                                   size_t nContinuousStates) {
+    (void)continuousStates, (void)nContinuousStates;
+    ME_ONLY(fmi3SetContinuousStates);
+}
+
+fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 derivatives[],
+                                             size_t nContinuousStates) {
+    (void)derivatives, (void)nContinuousStates;
+    ME_ONLY(fmi3GetContinuousStateDerivatives);
+}
+
+fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[],
+                                  size_t nEventIndicators) {
+    (void)eventIndicators, (void)nEventIndicators;
+    ME_ONLY(fmi3GetEventIndicators);
+}
+
+fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 continuousStates[],
+                                   size_t nContinuousStates) {
+    (void)continuousStates, (void)nContinuousStates;
+    ME_ONLY(fmi3GetContinuousStates);
+}
+
+fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[],
+                                             size_t nContinuousStates) {
+    (void)nominals, (void)nContinuousStates;
+    ME_ONLY(fmi3GetNominalsOfContinuousStates);
+}
+
+fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nEventIndicators) {
+    CHECK_INSTANCE();
+    if (nEventIndicators) {
+        *nEventIndicators = 0;
+    }
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nContinuousStates) {
+    CHECK_INSTANCE();
+    if (nContinuousStates) {
+        *nContinuousStates = 0;
+    }
+    return fmi3OK;
+}
+
+/* ---- co-simulation ------------------------------------------------------------------------------------ */
+
+fmi3Status fmi3EnterStepMode(fmi3Instance instance) {
+    NOT_PROVIDED(fmi3EnterStepMode, "hasEventMode is false: the FMU enters step mode on "
+                                    "fmi3ExitInitializationMode");
+}
+
+fmi3Status fmi3GetOutputDerivatives(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                                    size_t nValueReferences, const fmi3Int32 orders[],
+                                    fmi3Float64 values[], size_t nValues) {
+    (void)valueReferences, (void)nValueReferences, (void)orders, (void)values, (void)nValues;
+    NOT_PROVIDED(fmi3GetOutputDerivatives, "maxOutputDerivativeOrder is 0");
+}
+
+fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoint,
+                      fmi3Float64 communicationStepSize, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
+                      fmi3Boolean *eventHandlingNeeded, fmi3Boolean *terminateSimulation,
+                      fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime) {
+    FlxStatus status;
+    (void)noSetFMUStatePriorToCurrentPoint;
+    CHECK_INSTANCE();
+    status = flx_do_step(INST, "fmi3DoStep", currentCommunicationPoint, communicationStepSize);
+    if (eventHandlingNeeded) {
+        *eventHandlingNeeded = fmi3False;
+    }
+    if (terminateSimulation) {
+        *terminateSimulation = fmi3False;
+    }
+    if (earlyReturn) {
+        *earlyReturn = fmi3False;
+    }
+    if (lastSuccessfulTime) {
+        *lastSuccessfulTime = INST->data.time;
+    }
+    return (fmi3Status)status;
+}
+
+/* ---- scheduled execution (not provided) -------------------------------------------------------------- */
+
+fmi3Status fmi3ActivateModelPartition(fmi3Instance instance, fmi3ValueReference clockReference,
+                                      fmi3Float64 activationTime) {
+    (void)clockReference, (void)activationTime;
+    NOT_PROVIDED(fmi3ActivateModelPartition, "the FMU supports co-simulation only");
+}

@@ -1,0 +1,125 @@
+/*
+ * instance.h -- the version-neutral core of the shared FMI 2.0 / 3.0 co-simulation runtime.
+ *
+ * fmi2Functions.c and fmi3Functions.c are thin wrappers: they translate the FMI calling
+ * conventions (types, callbacks, status codes) and delegate everything else -- the mode
+ * state machine, value-reference lookup, type/causality/variability checks, range
+ * validation, lazy output updates, FMU state handling and logging -- to instance.c.
+ * Models never include this header; they use model.h only.
+ */
+#ifndef FLX_INSTANCE_H
+#define FLX_INSTANCE_H
+
+#include "model.h"
+#include "variable_table.h"
+
+/* Status codes: identical numbering to fmi2Status / fmi3Status and ModelStatus. */
+typedef enum {
+    FLX_OK = 0,
+    FLX_WARNING = 1,
+    FLX_DISCARD = 2,
+    FLX_ERROR = 3,
+    FLX_FATAL = 4
+} FlxStatus;
+
+/* Modes of the co-simulation state machine (bit flags so allowed sets are masks). */
+typedef enum {
+    FLX_MODE_INSTANTIATED = 1 << 0,
+    FLX_MODE_INITIALIZATION = 1 << 1,
+    FLX_MODE_STEP = 1 << 2,
+    FLX_MODE_TERMINATED = 1 << 3,
+    FLX_MODE_ERROR = 1 << 4,
+    FLX_MODE_FATAL = 1 << 5
+} FlxMode;
+
+/* Log categories (bit flags), names as listed in the modelDescription.xml. */
+enum {
+    FLX_LOG_EVENTS = 1 << 0,
+    FLX_LOG_WARNING = 1 << 1,
+    FLX_LOG_DISCARD = 1 << 2,
+    FLX_LOG_ERROR = 1 << 3,
+    FLX_LOG_FATAL = 1 << 4,
+    FLX_LOG_ALL_CATEGORIES = (1 << 5) - 1
+};
+
+/* Delivers one finished log message to the master (implemented by each FMI wrapper). */
+typedef void (*FlxLogSink)(ModelInstance *inst, FlxStatus status, const char *category,
+                           const char *message);
+
+struct ModelInstance {
+    ModelData data;          /* the FMU state proper (copied by get/set FMU state) */
+    ModelData step_backup;   /* data before the running call: restored when it fails */
+    int fmi_version;         /* 2 or 3 */
+    FlxMode mode;
+    char *instance_name;
+    char *resource_dir;      /* local path of the resources folder, "" if unknown */
+    FlxLogSink log_sink;
+    void *wrapper_context;   /* owned by the FMI wrapper (callbacks), freed by it */
+    bool logging_on;
+    unsigned log_categories;
+    double start_time;
+    bool stop_time_defined;
+    double stop_time;
+    void *model_resources;   /* flx_model_resources() slot */
+    char message[2048];      /* scratch buffer for formatting log messages */
+};
+
+/* ---- lifecycle ------------------------------------------------------------------- */
+ModelInstance *flx_instantiate(int fmi_version, const char *instance_name, const char *token,
+                               const char *resource_dir, bool logging_on, FlxLogSink sink,
+                               void *wrapper_context);
+void flx_free_instance(ModelInstance *inst);
+FlxStatus flx_set_debug_logging(ModelInstance *inst, const char *function, bool logging_on,
+                                size_t n_categories, const char *const categories[]);
+FlxStatus flx_enter_initialization(ModelInstance *inst, const char *function, double start_time,
+                                   bool stop_time_defined, double stop_time);
+FlxStatus flx_exit_initialization(ModelInstance *inst, const char *function);
+FlxStatus flx_terminate(ModelInstance *inst, const char *function);
+FlxStatus flx_reset(ModelInstance *inst, const char *function);
+FlxStatus flx_do_step(ModelInstance *inst, const char *function, double current_point,
+                      double step_size);
+
+/* ---- values ------------------------------------------------------------------------- */
+FlxStatus flx_get_float64(ModelInstance *inst, const char *function, const uint32_t vr[],
+                          size_t n, double values[]);
+FlxStatus flx_set_float64(ModelInstance *inst, const char *function, const uint32_t vr[],
+                          size_t n, const double values[]);
+FlxStatus flx_get_int32(ModelInstance *inst, const char *function, const uint32_t vr[], size_t n,
+                        int32_t values[]);
+FlxStatus flx_set_int32(ModelInstance *inst, const char *function, const uint32_t vr[], size_t n,
+                        const int32_t values[]);
+FlxStatus flx_get_boolean(ModelInstance *inst, const char *function, const uint32_t vr[],
+                          size_t n, bool values[]);
+FlxStatus flx_set_boolean(ModelInstance *inst, const char *function, const uint32_t vr[],
+                          size_t n, const bool values[]);
+FlxStatus flx_get_string(ModelInstance *inst, const char *function, const uint32_t vr[], size_t n,
+                         const char *values[]);
+FlxStatus flx_set_string(ModelInstance *inst, const char *function, const uint32_t vr[], size_t n,
+                         const char *const values[]);
+
+/* ---- FMU state ----------------------------------------------------------------------- */
+FlxStatus flx_get_fmu_state(ModelInstance *inst, const char *function, void **state);
+FlxStatus flx_set_fmu_state(ModelInstance *inst, const char *function, const void *state);
+FlxStatus flx_free_fmu_state(ModelInstance *inst, const char *function, void **state);
+size_t flx_serialized_state_size(void);
+FlxStatus flx_serialize_fmu_state(ModelInstance *inst, const char *function, const void *state,
+                                  unsigned char *buffer, size_t size);
+FlxStatus flx_deserialize_fmu_state(ModelInstance *inst, const char *function,
+                                    const unsigned char *buffer, size_t size, void **state);
+
+/* ---- helpers for the wrappers --------------------------------------------------------- */
+/* Check that `function` may be called in the current mode (mask of FlxMode). Logs and moves to
+ * the error state when not. */
+bool flx_allowed(ModelInstance *inst, const char *function, unsigned mode_mask);
+/* Log an error, move to the error state and return FLX_ERROR. */
+FlxStatus flx_fail(ModelInstance *inst, const char *fmt, ...)
+#if defined(__GNUC__)
+    __attribute__((format(printf, 2, 3)))
+#endif
+    ;
+/* "function is not supported by <Model> (...)": logs, error state, FLX_ERROR. */
+FlxStatus flx_unsupported(ModelInstance *inst, const char *function, const char *reason);
+/* Human-readable name of a mode, for messages. */
+const char *flx_mode_name(FlxMode mode);
+
+#endif /* FLX_INSTANCE_H */
