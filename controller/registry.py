@@ -25,10 +25,11 @@ Defaults worth knowing:
   robot (paper 2 Table 2).
 * 2-DOF ``D_c0 = w^2(phi20*) I`` is computed by (45) from the robot model (``Ka``, ``Kg``), not the
   rounded constants of (55), so the offset-rejection condition (39) holds for the modelled robot.
-* ``hpf``: ``lambda1,2 = w_c^2 cos(phi_m) = 136.8``, ``lambda3,4 = w_c sin(phi_m) = 18.8``: the
-  margins (phi_m, w_c) of ``L(s) = (lambda3 s + lambda1)/s^2``, the loop the static law (18) closes
-  around the feedback-linearised link (no fast dynamics) -- this reproduces the paper's published
-  gains from (70 deg, 20 rad/s). ``H_hp(s) = (s^3+s^2+0.5 s)/(s^3+s^2+0.5 s+0.125)`` (Sec. VI-F).
+* ``hpf``: gains from `controller.design.highpass.design_static_gains` (``lambda1,2 = w_c^2 cos
+  phi_m = 136.8``, ``lambda3,4 = w_c sin phi_m = 18.8``: the paper's published values, reproduced from
+  (70 deg, 20 rad/s)) and ``H_hp = 1 - Butterworth_3(0.5 rad/s)`` =
+  ``(s^3+s^2+0.5 s)/(s^3+s^2+0.5 s+0.125)`` (Sec. VI-F), applied to the measured torques before the
+  estimator (11); the inner loop's coupling-torque compensation uses the unfiltered torques.
 * 1-DOF ``pd``: at the D^alpha's specifications (60 deg, 30 rad/s) no stabilising PD exists (paper 2
   Theorem 3, (54)); the comparator's default crossover is therefore ``w_c0 = 20 rad/s``.
 """
@@ -59,9 +60,6 @@ ROBOT_NAMES: dict[str, str] = {
     "1dof": "1dof", "flexlink1dof": "1dof", "paper2": "1dof",
 }
 
-HPF_NUM: tuple[float, ...] = (1.0, 1.0, 0.5, 0.0)
-HPF_DEN: tuple[float, ...] = (1.0, 1.0, 0.5, 0.125)
-
 _PARAMS_2DOF: dict[str, Any] = {
     "phi_m_deg": 70.0,      # phase margin specification [deg]
     "w_c": 20.0,            # gain crossover specification [rad/s]
@@ -87,7 +85,7 @@ _PARAMS_1DOF: dict[str, Any] = {
     "window": 0.25,         # steady-state window Delta of (68) [s]
     "Lambda": 0.02,         # threshold of (68)
     "force_tolerance": 0.005,
-    "max_refinements": 5,
+    "max_refinements": 10,
 }
 
 
@@ -195,13 +193,16 @@ def _make_2dof(name: str, r: Robot2Dof, prm: dict[str, Any], Ts: float,
                   velocity_tau=float(prm["velocity_tau"]), name=name)
     if name == "motor-only":
         return Nested2DofLaw(**common)
-    phi_m = math.radians(float(prm["phi_m_deg"]))
     w_c = float(prm["w_c"])
     if name == "hpf":
-        lp = w_c * w_c * math.cos(phi_m) if prm["lambda_pos"] is None else float(prm["lambda_pos"])
-        lv = w_c * math.sin(phi_m) if prm["lambda_vel"] is None else float(prm["lambda_vel"])
+        from controller.design.highpass import design_static_gains, highpass_filter
+
+        lp, lv = design_static_gains(float(prm["phi_m_deg"]), w_c)
+        lp = lp if prm["lambda_pos"] is None else float(prm["lambda_pos"])
+        lv = lv if prm["lambda_vel"] is None else float(prm["lambda_vel"])
+        h_hp = highpass_filter()
         return Nested2DofLaw(**common, static_gains=StaticGains((lp, lp), (lv, lv)),
-                             torque_highpass=(HPF_NUM, HPF_DEN))
+                             torque_highpass=(list(h_hp.num[0][0]), list(h_hp.den[0][0])))
     attitude = AttitudeRobot.from_constants(r.Ka, r.Kg)
     factory = _outer_factory(name, prm, Ts, -1.0 / p, attitude, lambda phi20: omega2(phi20, r.Ka, r.Kg))
     return Nested2DofLaw(**common, outer=factory)

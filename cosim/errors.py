@@ -69,7 +69,13 @@ class StepError(CosimError, RuntimeError):
         result: Any = None,
     ) -> None:
         label = {1: "warning", 2: "discard", 3: "error", 4: "fatal"}.get(status, str(status))
-        last = fmu_log[-1] if fmu_log else "(the FMU logged nothing)"
+        errors: list[str] = []
+        for entry in reversed(fmu_log):  # the trailing run of error/fatal messages of this failure
+            if entry.startswith(("[Error]", "[Fatal]")):
+                errors.append(entry)
+            elif errors:
+                break
+        last = " | ".join(reversed(errors)) if errors else (fmu_log[-1] if fmu_log else "(the FMU logged nothing)")
         super().__init__(
             f"FMU instance '{instance}' returned {label} from {function} at t = {time:.6g} s "
             f"(step {step}): {last}"

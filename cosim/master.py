@@ -151,8 +151,10 @@ class Master:
         for sig, ref in sysdef.commands.items():
             sources[ref] = f"{PORT_NAME}.{sig}"
         writes: dict[str, dict[str, list[tuple[str, int]]]] = defaultdict(lambda: defaultdict(list))
+        self._sources: dict[str, set[str]] = defaultdict(set)
         for target, source in sources.items():
             inst, var = split_ref(target, "target")
+            self._sources[inst].add(split_ref(source, "source")[0])
             writes[inst][files[inst].variables[var].type].append((var, slot[source]))
         self.setters: dict[str, list[Callable[[float], None]]] = {}
         self.getters: dict[str, list[Callable[[float], None]]] = {}
@@ -182,6 +184,65 @@ class Master:
             for g in self.getters[name]:
                 g(s.start_time)
         self._runs += 1
+
+    def _schedule(self, skip_redundant: bool) -> tuple[list, list, list, list, list, list]:
+        """The call lists of one step.
+
+        Returns ``(first_before, first_after, before, after, pre, steps)``: the communication-point
+        calls before and after the controller exchange for the first point (everything) and for
+        the following ones, the Jacobi input setters run before stepping, and the stepping list
+        (Jacobi: ``(do_step, getters)``; Gauss-Seidel: ``(do_step, setters, getters)``).
+
+        Gauss-Seidel leaves out, from the second communication point on, what cannot have changed
+        since the FMU's own step: an FMU whose driven inputs all come from FMUs stepped before it
+        (e.g. the sensors after the plant) already holds consistent outputs at t_k, so it is not
+        re-evaluated at the communication point; an FMU fed only by the controller or by such FMUs
+        (the amplifiers) does not get the same inputs set again before its step.
+        """
+        order = self.graph.communication_order
+        comm = set(order)
+        gs = self.graph.gauss_seidel_order
+        pos = {n: i for i, n in enumerate(gs)}
+        jacobi = self.settings.algorithm == "jacobi"
+
+        def calls(nodes: list[str]) -> tuple[list, list]:
+            before: list = []
+            after: list = []
+            seen_port = False
+            for node in nodes:
+                if node == PORT_NAME:
+                    seen_port = True
+                    continue
+                (after if seen_port else before).extend(self.setters[node] + self.getters[node])
+            return before, after
+
+        first_before, first_after = calls(order)
+        needed = list(order)
+        if skip_redundant and not jacobi:
+            keep: set[str] = set()
+            for node in order:
+                srcs = self._sources.get(node, set())
+                if node == PORT_NAME or any(
+                    src == PORT_NAME or src in keep or src == node or pos.get(src, -1) > pos[node]
+                    for src in srcs
+                ):
+                    keep.add(node)
+            needed = [n for n in order if n in keep]
+        before, after = calls(needed)
+        in_a = set(needed)
+        if jacobi:
+            pre = [f for n in self.instances if n not in comm for f in self.setters[n]]
+            steps = [(self.steppers[n], [] if n in comm else self.getters[n]) for n in self.instances]
+        else:
+            pre = []
+            steps = []
+            for n in gs:
+                srcs = self._sources.get(n, set())
+                must_set = (not skip_redundant or n not in in_a
+                            or any(pos.get(src, len(gs)) < pos[n] for src in srcs if src != PORT_NAME))
+                steps.append((self.steppers[n], self.setters[n] if must_set else [], self.getters[n]))
+        logger.debug("communication point: first %s, then %s", order, needed)
+        return first_before, first_after, before, after, pre, steps
 
     def _bind_port(self, port: ControllerPort | None) -> tuple[np.ndarray, np.ndarray, Any]:
         sysdef = self.checked.system
@@ -220,6 +281,7 @@ class Master:
         out_dir: str | Path | None = None,
         progress: Callable[[int, int], None] | None = None,
         metadata: dict[str, Any] | None = None,
+        skip_redundant: bool = True,
     ) -> RunResult:
         """Run from ``start_time`` for ``duration`` (default: to ``stop_time``).
 
@@ -235,6 +297,9 @@ class Master:
             ``progress(k, n_steps)`` called about 200 times per run.
         metadata : dict, optional
             Extra entries for ``run.json`` (scenario, controller name, seeds ...).
+        skip_redundant : bool
+            Skip FMI calls whose inputs cannot have changed (see `Master._schedule`); False makes
+            every call (the results are the same, a test checks it).
 
         Returns
         -------
@@ -260,26 +325,7 @@ class Master:
         cmd_contig = len(cmd_slots) > 0 and bool(np.all(np.diff(cmd_slots) == 1))
         c0 = int(cmd_slots[0]) if len(cmd_slots) else 0
         c1 = c0 + len(cmd_slots)
-        phase_a: list[Callable[[float], None]] = []
-        port_index = -1
-        for node in self.graph.communication_order:
-            if node == PORT_NAME:
-                port_index = len(phase_a)
-                phase_a.append(None)  # type: ignore[arg-type]  # placeholder, see loop
-            else:
-                phase_a.extend(self.setters[node] + self.getters[node])
-        before = phase_a[:port_index] if port_index >= 0 else phase_a
-        after = phase_a[port_index + 1:] if port_index >= 0 else []
-        in_a = set(self.graph.communication_order)
-        if s.algorithm == "jacobi":
-            pre = [f for n in self.instances if n not in in_a for f in self.setters[n]]
-            step_ops: list[Callable[[float], None]] = []
-            steps = []
-            for n in self.instances:
-                steps.append((self.steppers[n], [] if n in in_a else self.getters[n]))
-        else:
-            pre = []
-            steps = [(self.steppers[n], self.setters[n], self.getters[n]) for n in self.graph.gauss_seidel_order]
+        full_before, full_after, before, after, pre, steps = self._schedule(skip_redundant)
         if port is not None:
             port.reset()
         exchange = port.exchange if port is not None else None
@@ -296,7 +342,9 @@ class Master:
             self._initialize()
             while True:
                 t = t0 + k * h
-                for f in before:
+                if k == 1:  # the first communication point evaluates everything
+                    full_before, full_after = before, after
+                for f in full_before:
                     f(t)
                 if exchange is not None:
                     if len(meas_slots):
@@ -306,7 +354,7 @@ class Master:
                         bus[c0:c1] = commands
                     else:
                         bus[cmd_slots] = commands
-                    for f in after:
+                    for f in full_after:
                         f(t)
                 if k % every == 0:
                     np.take(bus, rec_slots, out=rec[row])

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 import shutil
 import subprocess
 import tempfile
@@ -136,17 +137,48 @@ def _model_files(folder: Path) -> list[Path]:
     return sorted(p for p in folder.iterdir() if p.is_file() and p.suffix in (".c", ".h"))
 
 
-def _numerics_files() -> list[Path]:
+_INCLUDE_RE = re.compile(r'^\s*#\s*include\s+"([^"]+)"', re.MULTILINE)
+
+
+def _numerics_files(folder: Path) -> list[Path]:
+    """The files of ``fmus/numerics`` the model in ``folder`` uses.
+
+    Found by following ``#include "numerics/<file>.h"`` from the model's files (and includes
+    inside numerics, relative to the including file); for every header used, the ``.c`` file
+    of the same stem is compiled too. Unused numerics code is neither compiled nor shipped.
+    """
     if not NUMERICS_DIR.is_dir():
         return []
-    return sorted(p for p in NUMERICS_DIR.rglob("*") if p.is_file() and p.suffix in (".c", ".h"))
+    pending = [p for p in _model_files(folder)]
+    seen: set[Path] = set()
+    used: set[Path] = set()
+    while pending:
+        current = pending.pop()
+        if current in seen:
+            continue
+        seen.add(current)
+        for name in _INCLUDE_RE.findall(current.read_text(encoding="utf-8", errors="replace")):
+            candidates = [NUMERICS_DIR.parent / name]
+            if current.is_relative_to(NUMERICS_DIR):
+                candidates.append(current.parent / name)
+            for candidate in candidates:
+                candidate = candidate.resolve()
+                if candidate.is_file() and candidate.is_relative_to(NUMERICS_DIR.resolve()):
+                    used.add(candidate)
+                    pending.append(candidate)
+                    implementation = candidate.with_suffix(".c")
+                    if candidate.suffix == ".h" and implementation.is_file():
+                        used.add(implementation)
+                        pending.append(implementation)
+    return sorted(used)
 
 
 def source_files(folder: Path, fmi_version: int) -> list[str]:
     """The C files of the FMU of the model in ``folder``, relative to ``sources/``."""
     files = ["instance.c", f"fmi{fmi_version}Functions.c"]
     files += [p.name for p in _model_files(folder) if p.suffix == ".c"]
-    files += [p.relative_to(NUMERICS_DIR.parent).as_posix() for p in _numerics_files() if p.suffix == ".c"]
+    files += [p.relative_to(NUMERICS_DIR.resolve().parent).as_posix()
+              for p in _numerics_files(folder) if p.suffix == ".c"]
     files.append("variables_table.c")
     return files
 
@@ -167,8 +199,8 @@ def stage_sources(table: ModelTable, folder: Path, fmi_version: int, work_dir: P
         shutil.copy2(RUNTIME_DIR / name, root / name)
     for path in _model_files(folder):
         shutil.copy2(path, root / path.name)
-    for path in _numerics_files():
-        target = root / path.relative_to(NUMERICS_DIR.parent)
+    for path in _numerics_files(folder):
+        target = root / path.relative_to(NUMERICS_DIR.resolve().parent)
         target.parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(path, target)
     c_files = source_files(folder, fmi_version)

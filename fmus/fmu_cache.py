@@ -35,30 +35,31 @@ _GENERATOR_MODULES = ("codegen.py", "model_description.py", "variable_table.py",
 _SOURCE_SUFFIXES = {".c", ".h", ".toml", ".md", ".txt", ".csv", ".json", ".dat"}
 
 
-def _source_files() -> list[Path]:
+def source_files(package_dir: Path = PACKAGE_DIR) -> list[Path]:
+    """Every file that is an input of the FMU build, under ``package_dir`` (the ``fmus`` folder)."""
     files: list[Path] = []
     for folder in ("runtime", "models", "numerics"):
-        root = PACKAGE_DIR / folder
+        root = package_dir / folder
         if root.is_dir():
             files += [p for p in root.rglob("*") if p.is_file() and "__pycache__" not in p.parts
                       and (p.suffix in _SOURCE_SUFFIXES or "resources" in p.parts)]
-    files += [PACKAGE_DIR / "units.toml", PACKAGE_DIR / "CMakeLists.txt"]
-    files += [PACKAGE_DIR / m for m in _GENERATOR_MODULES]
+    files += [package_dir / "units.toml", package_dir / "CMakeLists.txt"]
+    files += [package_dir / m for m in _GENERATOR_MODULES]
     return sorted(f for f in files if f.is_file())
 
 
-def source_fingerprint() -> str:
+def source_fingerprint(package_dir: Path = PACKAGE_DIR) -> str:
     """SHA-256 over every input of the FMU build.
 
     Covers the model folders, the runtime, the numerics, ``units.toml``, the CMake file, the
-    generator modules and fmpy's FMI headers. Any change gives a new fingerprint, hence a new
-    cache folder: stale FMUs are never returned.
+    generator modules (all under ``package_dir``) and fmpy's FMI headers. Any change gives a new
+    fingerprint, hence a new cache folder: stale FMUs are never returned.
     """
     from fmus.build import fmi_headers_dir
 
     digest = hashlib.sha256()
-    for f in _source_files():
-        digest.update(f.relative_to(PACKAGE_DIR).as_posix().encode() + b"\0")
+    for f in source_files(package_dir):
+        digest.update(f.relative_to(package_dir).as_posix().encode() + b"\0")
         digest.update(f.read_bytes() + b"\0")
     headers = fmi_headers_dir()
     for f in sorted(headers.glob("*.h")):

@@ -132,3 +132,74 @@ def discretisation_report(c_cont: control.TransferFunction, c_disc: control.Tran
     ratio = hd / hc
     return DiscretisationReport(w_max=w_max, max_magnitude_error_db=float(np.max(np.abs(20 * np.log10(np.abs(ratio))))),
                                 max_phase_error_deg=float(np.max(np.abs(np.degrees(np.angle(ratio))))))
+
+
+@dataclass(frozen=True)
+class GrunwaldReport:
+    """Grunwald-Letnikov realisation of ``s^alpha`` (paper 2 (72)) against the ideal operator.
+
+    Attributes
+    ----------
+    dc_gain : float
+        DC gain of the truncated kernel (ideal: 0).
+    max_magnitude_error_db, max_phase_error_deg : float
+        Over ``[w_lo, pi / (3 Ts)]``.
+        The phase error at the top of the band is the backward-difference lag ``alpha w Ts / 2``
+        (48 deg for alpha = 1.6 at pi/(3 Ts), Ts = 1 ms); the magnitude error at the bottom is the
+        truncation (short memory).
+    band : tuple of float
+        That band [rad/s].
+    crossover_magnitude_error_db, crossover_phase_error_deg : float
+        Over ``[w_c0 / 3, 3 w_c0]``.
+    phase_margin_error_deg, crossover_error : float
+        Free-motion loop of paper 2 with the GL operator vs the ideal D^alpha controller.
+    """
+
+    dc_gain: float
+    max_magnitude_error_db: float
+    max_phase_error_deg: float
+    band: tuple[float, float]
+    crossover_magnitude_error_db: float
+    crossover_phase_error_deg: float
+    phase_margin_error_deg: float
+    crossover_error: float
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain-data form."""
+        return asdict(self)
+
+
+def grunwald_report(design: Any, sample_time: float = 1e-3, memory: int = 500, w_lo: float = 1.0,
+                    remove_dc: bool = False) -> GrunwaldReport:
+    """Error report of the GL implementation of a `controller.design.force.DalphaDesign` (Sec. 4.6)."""
+    from controller.fractional.grunwald import GrunwaldLetnikovFilter
+
+    gl = GrunwaldLetnikovFilter(design.alpha, sample_time, memory, remove_dc=remove_dc)
+    hi = math.pi / (3.0 * sample_time)
+    w = np.logspace(math.log10(w_lo), math.log10(hi), 600)
+    ratio = gl.frequency_response(w) / (1j * w) ** design.alpha
+    wx = np.linspace(design.w_c0 / 3.0, 3.0 * design.w_c0, 200)
+    ratio_x = gl.frequency_response(wx) / (1j * wx) ** design.alpha
+    robot, eps, mu, kf = design.robot, design.eps, design.mu, design.k_f
+    plant = robot.plant()
+
+    def loop_ideal(s: Any) -> Any:
+        s = np.asarray(s, dtype=complex)
+        return design.c_prime_ideal(s) / (1.0 + eps * s) ** 2 * plant(s)
+
+    def loop_gl(s: Any) -> Any:
+        s = np.asarray(s, dtype=complex)
+        d = gl.frequency_response(np.atleast_1d(s.imag)).reshape(s.shape)
+        return kf * d / (1.0 + mu * s) ** 2 / (1.0 + eps * s) ** 2 * plant(s)
+
+    band = (max(robot.w0 * 1.01, 1.0), hi)
+    mi = loop_margins(loop_ideal, w_min=robot.w0, band=band, n=4000)
+    mg = loop_margins(loop_gl, w_min=robot.w0, band=band, n=4000)
+    return GrunwaldReport(dc_gain=gl.dc_gain,
+                          max_magnitude_error_db=float(np.max(np.abs(20 * np.log10(np.abs(ratio))))),
+                          max_phase_error_deg=float(np.max(np.abs(np.degrees(np.angle(ratio))))),
+                          band=(w_lo, hi),
+                          crossover_magnitude_error_db=float(np.max(np.abs(20 * np.log10(np.abs(ratio_x))))),
+                          crossover_phase_error_deg=float(np.max(np.abs(np.degrees(np.angle(ratio_x))))),
+                          phase_margin_error_deg=mg.phi_m_deg - mi.phi_m_deg,
+                          crossover_error=mg.w_c - mi.w_c)

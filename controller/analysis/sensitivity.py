@@ -8,7 +8,9 @@ With ``C'_1 = C'_2 = C'`` and ``D_c0 = omega^2 I``::
 
 For ``C'(s) ~ K s^alpha`` at low frequency, ``|S_phi| ~ K w^alpha / omega^2``: a slope of
 ``20 alpha`` dB/decade (28.8 for the FOC (56), 20 for (59)). The paper's band is
-``(pi / (10000 Ts), pi / Ts)`` with ``Ts = 2 ms``.
+``(pi / (10000 Ts), pi / Ts)`` with ``Ts = 2 ms``. Its lowest decade (0.16-1.6 rad/s) lies below the
+[1, 300] rad/s band of the fit (66): the realisation (67) has a slope of only 25.2 dB/decade there
+(an Oustaloup filter over [0.1, 3000] rad/s keeps 28.5).
 """
 
 from __future__ import annotations

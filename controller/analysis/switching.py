@@ -63,6 +63,9 @@ def closed_loop_stable(controller: Callable[[Any], Any], robot: OneDofRobot, eps
     of ``1 + L`` moves more than 0.3 rad between neighbours, so lightly damped resonances are not
     skipped by the unwrapping.
     """
+    if not robot.v0_over_m + v / robot.m > 0.0:
+        raise AnalysisError("closed-loop stability test needs a damped open loop (v0 + v > 0): the undamped "
+                            "link has poles on the imaginary axis")
     plant = robot.plant(K, v)
     w_r = math.sqrt(robot.w0**2 + K / robot.m)
     half = 10.0 * (robot.v0_over_m + v / robot.m) + 1e-3 * w_r
@@ -81,8 +84,10 @@ def closed_loop_stable(controller: Callable[[Any], Any], robot: OneDofRobot, eps
         mids = np.sqrt(w[bad] * w[bad + 1])
         w = np.insert(w, bad + 1, mids)
         val = np.insert(val, bad + 1, f(mids))
+    # 1 + L is real at w = 0 and w -> inf, so the phase change is a multiple of pi; the closed loop has
+    # -2 * change / (2 pi) = -change / pi more RHP poles than the (stable) open loop: stable iff change = 0
     total = float(np.sum(np.angle(val[1:] / val[:-1])))
-    return bool(abs(total) < math.pi)
+    return bool(abs(total) < math.pi / 2.0)
 
 
 def pairwise_condition(controller: Callable[[Any], Any], robot: OneDofRobot, eps: float,
@@ -148,7 +153,7 @@ class QuadraticStabilityRegion:
 
 
 def quadratic_stability_region(controller: Callable[[Any], Any], robot: OneDofRobot, eps: float, *,
-                               K_max: float = 40.0, v_max: float = 0.5, n_K: int = 41, n_v: int = 21,
+                               K_max: float = 20.0, v_max: float = 0.5, n_K: int = 41, n_v: int = 11,
                                w_band: tuple[float, float] = (1e-2, 1e4),
                                n_w: int = 3000) -> QuadraticStabilityRegion:
     """Evaluate Theorem 2 on every box ``[0, K_hi] x [0, v_hi]`` of a grid (paper 2 Fig. 8).

@@ -221,7 +221,7 @@ def design_outer(name: str, *, phi_m_deg: float = 70.0, w_c: float = 20.0, eps: 
     mag, phase = _target(w_c, phi_m, w2, eps)
     a_rho = math.atan(rho * w_c)
     notes: list[str] = []
-    s_frac = realisation if name == "foc" else "exact"
+    realisation_used = realisation if name == "foc" else "exact"
 
     if name == "foc":
         beta = 2.0
@@ -302,6 +302,6 @@ def design_outer(name: str, *, phi_m_deg: float = 70.0, w_c: float = 20.0, eps: 
         c_prime = control.tf([Kv, Kp], [rho**2, 2.0 * rho, 1.0])
 
     design = OuterDesign(name=name, params=params, w2=w2, c_prime_ideal=ideal, c_prime=c_prime, w_c=w_c,
-                         phi_m_deg=phi_m_deg, eps=eps, phi20=phi20, realisation=s_frac, notes=tuple(notes))
+                         phi_m_deg=phi_m_deg, eps=eps, phi20=phi20, realisation=realisation_used, notes=tuple(notes))
     logger.debug("designed %s: %s", name, params)
     return design

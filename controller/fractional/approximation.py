@@ -6,7 +6,9 @@ Three methods (see Monje et al., *Fractional-order Systems and Controls*, 2010, 
   The fit degrades near the band edges (about 20 deg of phase lost at the edges for a band equal to
   the band of interest, FIELD_NOTES): extend the band one decade or more beyond the band of interest.
 * `refined_oustaloup`: Xue-Zhao-Chen's modified Oustaloup filter (an extra second-order factor with
-  weights ``b``, ``d``) that improves the fit near the band edges; for ``0 < alpha < 1``.
+  weights ``b``, ``d``) that improves the fit near the band edges; for ``0 < alpha < 1``. Its extra
+  factor has a very slow pole near ``-d alpha / (b w_hi)`` (-1.3e-4 rad/s for alpha = 0.44,
+  w_hi = 3000): stable, but it makes Xi's largest real part almost zero.
 * `fit_frequency_response` / `fit_fractional_power`: least-squares fit of a rational function to a
   frequency response, the equivalent of MATLAB ``invfreqs`` used by paper 1 for (66). It runs the
   linear equation-error (Levy) solution, Sanathanan-Koerner re-weighting iterations and, by default,

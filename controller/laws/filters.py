@@ -139,9 +139,9 @@ class StateSpaceChannels:
             )
         self.n = n
         self.channels = channels
-        self.A = np.ascontiguousarray(A)
-        self.B = np.ascontiguousarray(B)  # (n, 1): broadcasts against e (channels,)
-        self.C = np.ascontiguousarray(C)  # (1, n)
+        self.A = np.array(A, order="C", copy=True)  # own copies: retuning writes into them
+        self.B = np.array(B, order="C", copy=True)  # (n, 1): broadcasts against e (channels,)
+        self.C = np.array(C, order="C", copy=True)  # (1, n)
         self.D = float(D[0])
         self.x = np.zeros((n, channels))
         self._ax = np.zeros((n, channels))
@@ -244,16 +244,18 @@ class InnerLoopPid:
         u_int = self._i1 * e - self._i2 * theta
         u_lag = self._l1 * e - self._l2 * theta
         if self._first:
-            # Bumpless start: states at the steady state of the current (constant) inputs, with the
-            # integrator holding q' = 0 (the plant starts at rest; gravity is held by the
-            # coupling-torque compensation).
-            lag = u_lag * (2.0 * self._beta / (1.0 - self._alpha))
-            integ = -(self._p1 * e - self._p2 * theta + lag)
-            self._integ = integ
+            # Bumpless start: the controller states are those of a plant that has been at rest at
+            # ``theta`` on its reference (e = 0) with q' = 0 (gravity and coupling are held by the
+            # coupling-torque compensation); the first sample then sees the actual error.
+            u_int0 = -self._i2 * theta
+            u_lag0 = -self._l2 * theta
+            self._u_int_prev = u_int0
+            self._u_lag_prev = u_lag0
+            self._lag = u_lag0 * (2.0 * self._beta / (1.0 - self._alpha))
+            self._integ = self._p2 * theta - self._lag
             self._first = False
-        else:
-            integ = self._integ + self._half * (u_int + self._u_int_prev)
-            lag = self._alpha * self._lag + self._beta * (u_lag + self._u_lag_prev)
+        integ = self._integ + self._half * (u_int + self._u_int_prev)
+        lag = self._alpha * self._lag + self._beta * (u_lag + self._u_lag_prev)
         comp = gamma_meas / self.gain
         q = self._p1 * e - self._p2 * theta + integ + lag + comp
         self.q_unsat = q

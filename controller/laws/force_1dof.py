@@ -17,7 +17,11 @@ Per sample (measured ``theta_m, Gamma_c``; command ``q``):
 Contact and force control (Sec. 3.4-3.5), the stage index is recorded (`signals` ``stage``):
 
 * stage 1 -- free motion; contact detection (67) ``|Gamma_c^d - Gamma_c| > gamma`` with the desired
-  coupling torque ``Gamma_c^d(t) = c (theta_m^d - theta_l^d)`` of the references (6).
+  coupling torque ``Gamma_c^d = M(s) c (theta_m^d - theta_l^d)`` of the references (6). The paper
+  computes ``Gamma_c^d`` from the references by (6); we also pass it through ``M(s)``: by Lemma 1 the
+  free-motion angles are ``M`` times their references, so this is the torque the robot really
+  transmits in free motion and ``gamma`` only has to cover model errors, friction and noise (without
+  it, fast moves trip the detector at their start, when the inner loop lags the references).
 * stage 2 -- contact detected at ``t1``: detection off, keep following the trajectory until the
   measured torque reaches the commanded ``Gamma_ref``.
 * stage 3 -- at ``t2``: ``theta_l^d = theta_l(t2)``, prefilter removed, ``theta_m^d = theta_l^d +
@@ -29,7 +33,8 @@ Contact and force control (Sec. 3.4-3.5), the stage index is recorded (`signals`
   angle difference, as in stage 3). The paper applies this update once; against a compliant
   environment one update removes only the fraction ``K l^2 / (c + K l^2)`` of the error (the tip moves
   with the motor), so we repeat the stage-4 update after each new steady state while the error exceeds
-  the tolerance, at most ``max_refinements`` times. ``theta_l(t3)`` is the window mean of the tip
+  the tolerance, at most ``max_refinements`` times, and keep monitoring afterwards (a new full
+  window passing (68) with a torque off by more than the tolerance triggers a further update). ``theta_l(t3)`` is the window mean of the tip
   estimate (the strain gauge is noisy).
 
 A rebound (losing contact) changes nothing: the controller is the same in all stages, designed for
@@ -126,7 +131,7 @@ class Force1DofLaw:
         window: float = 0.25,
         Lambda: float = 0.02,
         force_tolerance: float = 0.005,
-        max_refinements: int = 5,
+        max_refinements: int = 10,
         prefilter_eps: float | None = None,
         name: str = "force-1dof",
     ) -> None:
@@ -157,6 +162,7 @@ class Force1DofLaw:
         self._ff2 = 1.0 / (w0 * w0)
         eps = float(inner.eps) if prefilter_eps is None else float(prefilter_eps)
         self._prefilter = TustinFilter([1.0], [eps * eps, 2.0 * eps, 1.0], self.sample_time)
+        self._torque_filter = TustinFilter([1.0], [eps * eps, 2.0 * eps, 1.0], self.sample_time)
         self._rational = TustinFilter(gain_num, gain_den, self.sample_time)
         self._derivative = derivative
         self._pid = InnerLoopPid(inner, self.sample_time, robot.V_s)
@@ -171,6 +177,7 @@ class Force1DofLaw:
     def reset(self) -> None:
         """Return to the just-constructed state (bit-identical reruns)."""
         self._prefilter.reset()
+        self._torque_filter.reset()
         self._rational.reset()
         if self._derivative is not None:
             self._derivative.reset()
@@ -209,7 +216,7 @@ class Force1DofLaw:
             thd = float(ref[0, 0])
             thmd = thd + self._ff1 * float(ref[1, 0]) + self._ff2 * float(ref[2, 0])
             r = self._prefilter.step(thd)
-            gd = c * (thmd - thd)
+            gd = self._torque_filter.step(c * (thmd - thd))
             self._gd = gd
             if stage == 1:
                 if abs(gd - gc) > self.gamma:
@@ -227,7 +234,7 @@ class Force1DofLaw:
                             self.name, t, thl)
         else:
             self._window_push(gc, thl)
-            if not self.settled and self._win_count >= self._win_n:
+            if self._win_count >= self._win_n:
                 n = self._win_n
                 mean = self._sum_g / n
                 var = self._sum_g2 / n - mean * mean
@@ -286,17 +293,24 @@ class Force1DofLaw:
         self._win_i = i + 1 if i + 1 < self._win_n else 0
 
     def _on_steady(self, t: float, mean_g: float, mean_l: float) -> None:
-        """Steady state (68) reached: stage-4 update or done."""
+        """Steady state (68) over a full window: stage-4 update, or (re)confirm the force.
+
+        The monitoring goes on after the force is reached: every new full window that passes (68)
+        is checked again, so a slow drift (friction, a transient that passed (68) early) triggers a
+        further update (up to ``max_refinements`` in total).
+        """
         if self.stage == 3:
             self.t_steady = t
+        self.stage = 4
         err = abs(mean_g - self.torque_ref)
         if err <= self.force_tolerance * abs(self.torque_ref) or self.refinements >= self.max_refinements:
+            if not self.settled:
+                logger.info("%s: force settled at t = %.4f s, Gamma_c = %.5g N m (ref %.5g)",
+                            self.name, t, mean_g, self.torque_ref)
             self.settled = True
-            self.stage = 4
-            logger.info("%s: force settled at t = %.4f s, Gamma_c = %.5g N m (ref %.5g)",
-                        self.name, t, mean_g, self.torque_ref)
+            self._window_clear()
             return
-        self.stage = 4
+        self.settled = False
         self.refinements += 1
         self._hold_l = mean_l
         self._hold_m = mean_l + self.torque_ref / self._c

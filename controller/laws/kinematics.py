@@ -90,8 +90,12 @@ def tip_estimate(
 ) -> tuple[float, float]:
     """Tip-angle estimator (11) from the joint angles and the measured coupling torques.
 
-    ``phi1 ~ theta1 - Gamma1 / (kappa cos theta2)``, ``phi2 ~ theta2 - Gamma2 / kappa``
-    (first order in the deflection).
+    ``phi1 ~ theta1 - Gamma1 / (kappa cos theta2)``, ``phi2 ~ theta2 - Gamma2 / kappa``, as
+    published. The attitude is first-order exact in the deflection. The azimuth is first-order exact
+    on the horizontal only: by (5) ``Gamma1 ~ kappa (theta1 - phi1) cos(theta2) cos(phi2)``, so away
+    from ``phi2 = 0`` the estimated azimuth deflection is ``cos(phi2)`` times the true one (7.6 % low
+    at ``phi2 = pi/8``). The paper accepts this ("in the most relevant region of the workspace");
+    at rest the azimuth torque vanishes, so it does not bias the final position.
     """
     return theta1 - gamma1 / (kappa * math.cos(theta2)), theta2 - gamma2 / kappa
 

@@ -26,6 +26,25 @@ static bool equals_ignore_case(const char *a, const char *b) {
     return *a == *b;
 }
 
+enum { LINE_EOF = 0, LINE_OK = 1, LINE_TOO_LONG = 2, LINE_NUL = 3 };
+
+/* Read one line (without its '\n') into buf; NUL bytes and overlong lines are reported
+ * instead of being silently truncated (fgets cannot tell a NUL from the end of the line). */
+static int read_line(FILE *f, char *buf, size_t cap) {
+    size_t len = 0;
+    int c;
+    bool any = false;
+    while ((c = getc(f)) != EOF) {
+        any = true;
+        if (c == '\n') break;
+        if (c == '\0') return LINE_NUL;
+        if (len + 1 >= cap) return LINE_TOO_LONG;
+        buf[len++] = (char)c;
+    }
+    buf[len] = '\0';
+    return any ? LINE_OK : LINE_EOF;
+}
+
 static int grow(FlxSensorTable *t, size_t *cap) {
     size_t new_cap = *cap ? 2 * *cap : 256;
     double *nt = realloc(t->time, new_cap * sizeof(double));
@@ -66,12 +85,18 @@ int flx_sensor_table_load(const char *path, FlxSensorTable **out, char *err, siz
     long line = 0;
     bool header_seen = false;
     int status = 0;
-    while (fgets(buf, sizeof buf, f)) {
+    int got;
+    while ((got = read_line(f, buf, sizeof buf)) != LINE_EOF) {
         line++;
-        size_t len = strlen(buf);
-        if (len == sizeof buf - 1 && buf[len - 1] != '\n' && !feof(f)) {
+        if (got == LINE_TOO_LONG) {
             snprintf(err, err_len, "playback file '%s' line %ld: line longer than %d characters; %s", path,
-                     line, FLX_CSV_LINE_MAX - 2, FLX_CSV_FORMAT);
+                     line, FLX_CSV_LINE_MAX - 1, FLX_CSV_FORMAT);
+            status = -1;
+            break;
+        }
+        if (got == LINE_NUL) {
+            snprintf(err, err_len, "playback file '%s' line %ld: contains a NUL byte (not a text file); %s", path,
+                     line, FLX_CSV_FORMAT);
             status = -1;
             break;
         }
@@ -130,7 +155,8 @@ int flx_sensor_table_load(const char *path, FlxSensorTable **out, char *err, siz
         t->n++;
     }
     if (status == 0 && ferror(f)) {
-        snprintf(err, err_len, "playback file '%s': read error after line %ld", path, line);
+        snprintf(err, err_len, "playback file '%s': read error after line %ld (%s; a regular text file is needed); "
+                 "%s", path, line, strerror(errno), FLX_CSV_FORMAT);
         status = -1;
     }
     fclose(f);

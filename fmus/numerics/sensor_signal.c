@@ -14,6 +14,7 @@ double flx_sensor_quantize_midtread(double x, double range, int32_t bits) {
     double kmax = ldexp(1.0, bits - 1) - 1.0;
     double kmin = -ldexp(1.0, bits - 1);
     double k = round(x / lsb);
+    if (k != k) k = 0.0; /* 0/0 when the LSB underflows to zero (denormal range): read zero */
     if (k > kmax) k = kmax;
     if (k < kmin) k = kmin;
     return k * lsb;

@@ -221,7 +221,7 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
 
 fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           fmi2Boolean value[]) {
-    bool buffer[BOOL_CHUNK];
+    bool buffer[BOOL_CHUNK] = {false};
     size_t done = 0;
     CHECK_INSTANCE(fmi2GetBoolean);
     if (nvr == 0) {
@@ -244,7 +244,7 @@ fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
 
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           const fmi2Boolean value[]) {
-    bool buffer[BOOL_CHUNK];
+    bool buffer[BOOL_CHUNK] = {false};
     size_t done = 0;
     CHECK_INSTANCE(fmi2SetBoolean);
     if (nvr == 0) {

@@ -769,6 +769,7 @@ FlxStatus flx_set_string(ModelInstance *inst, const char *function, const uint32
 typedef struct {
     uint32_t magic;
     uint32_t size;                  /* sizeof(FlxSavedState): detects foreign layouts */
+    uint64_t checksum;              /* FNV-1a of the serialized bytes (0 while computing) */
     char token[64];                 /* INSTANTIATION_TOKEN of the model that saved it */
     int32_t mode;                   /* FlxMode at the time of saving */
     double start_time;
@@ -859,6 +860,20 @@ FlxStatus flx_free_fmu_state(ModelInstance *inst, const char *function, void **s
 
 size_t flx_serialized_state_size(void) { return sizeof(FlxSavedState); }
 
+/* FNV-1a over the state with the checksum field taken as 0: detects corrupted serialized data. */
+static uint64_t state_checksum(const FlxSavedState *s) {
+    const unsigned char *bytes = (const unsigned char *)s;
+    const size_t skip_begin = offsetof(FlxSavedState, checksum);
+    const size_t skip_end = skip_begin + sizeof s->checksum;
+    uint64_t hash = 1469598103934665603ull;
+    size_t i;
+    for (i = 0; i < sizeof *s; i++) {
+        hash ^= (i >= skip_begin && i < skip_end) ? 0u : bytes[i];
+        hash *= 1099511628211ull;
+    }
+    return hash;
+}
+
 FlxStatus flx_serialize_fmu_state(ModelInstance *inst, const char *function, const void *state,
                                   unsigned char *buffer, size_t size) {
     if (!state_valid(inst, function, (const FlxSavedState *)state)) {
@@ -869,6 +884,12 @@ FlxStatus flx_serialize_fmu_state(ModelInstance *inst, const char *function, con
                         (unsigned)size, (unsigned)sizeof(FlxSavedState));
     }
     memcpy(buffer, state, sizeof(FlxSavedState));
+    {
+        FlxSavedState copy;
+        memcpy(&copy, state, sizeof copy);
+        copy.checksum = state_checksum(&copy);
+        memcpy(buffer, &copy, sizeof copy);
+    }
     return FLX_OK;
 }
 
@@ -887,6 +908,11 @@ FlxStatus flx_deserialize_fmu_state(ModelInstance *inst, const char *function,
         return flx_fail(inst, "%s: out of memory", function);
     }
     memcpy(s, buffer, sizeof *s);
+    if (s->checksum != state_checksum(s)) {
+        free(s);
+        return flx_fail(inst, "%s: the serialized state of %s is corrupted (checksum mismatch)",
+                        function, MODEL_NAME);
+    }
     if (!state_valid(inst, function, s)) {
         free(s);
         return FLX_ERROR;

@@ -68,3 +68,19 @@ def set_unit(text: str, variable: str, unit: str, base: str = "") -> str:
 def fmu_surgery():
     """The `rewrite_fmu` and `set_unit` helpers."""
     return rewrite_fmu, set_unit
+
+
+@pytest.fixture(scope="session")
+def lowpass_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A third-party first-order low-pass FMU built with pythonfmu (FMI 2.0 CS, needs libpython)."""
+    pytest.importorskip("pythonfmu", reason="pythonfmu is not installed (test extra)")
+    out = tmp_path_factory.mktemp("pythonfmu")
+    script = Path(__file__).parent / "fixtures" / "LowPass.py"
+    proc = subprocess.run(
+        [sys.executable, "-m", "pythonfmu", "build", "-f", str(script), "-d", str(out)],
+        capture_output=True, text=True, timeout=300,
+    )
+    fmu = out / "LowPass.fmu"
+    if proc.returncode != 0 or not fmu.is_file():
+        pytest.fail(f"pythonfmu build failed: {proc.stdout[-500:]} {proc.stderr[-500:]}")
+    return fmu

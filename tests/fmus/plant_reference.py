@@ -135,9 +135,9 @@ def equilibrium_theta2(phi2: float, p: Params2DOF) -> float:
     return phi2 + math.asin((p.Kg / p.Ka) * math.cos(phi2))
 
 
-def zero_crossing_frequency(t: np.ndarray, x: np.ndarray) -> float:
-    """Angular frequency from the linearly interpolated zero crossings of x - mean(x)."""
-    x = np.asarray(x) - np.mean(x)
+def zero_crossing_frequency(t: np.ndarray, x: np.ndarray, center: float) -> float:
+    """Angular frequency from the linearly interpolated crossings of x through ``center``."""
+    x = np.asarray(x) - center
     idx = np.nonzero(np.signbit(x[:-1]) != np.signbit(x[1:]))[0]
     tc = t[idx] - x[idx] * (t[idx + 1] - t[idx]) / (x[idx + 1] - x[idx])
     if len(tc) < 3:
@@ -196,3 +196,197 @@ def impedance_breakpoints(rows, l: float) -> np.ndarray:
     """Penetration angles delta_i = Gamma_i / (K_i l^2) (steady state of paper 2 eq. (14))."""
     rows = np.asarray(rows, dtype=float)
     return rows[:, 0] / (rows[:, 1] * l**2)
+
+
+# ---- FMU driver for the plant tests (fmpy, FMI 2.0 and 3.0) -------------------------------
+
+
+class PlantRunner:
+    """Run a plant FMU step by step through fmpy's FMU2Slave / FMU3Slave.
+
+    Parameters
+    ----------
+    path
+        The ``.fmu`` file.
+    params
+        Start values by variable name (Float64, Int32, Boolean or String).
+    fmi
+        2 or 3 (must match the FMU).
+    """
+
+    def __init__(self, path, params: dict | None = None, fmi: int = 2):
+        from fmpy import extract, read_model_description
+
+        #: log messages of the FMU (errors are always logged by our runtime)
+        self.messages: list[str] = []
+
+        self.md = read_model_description(str(path))
+        self.vars = {v.name: v for v in self.md.modelVariables}
+        self.fmi = fmi
+        self._unzip = extract(str(path))
+        kwargs = dict(unzipDirectory=self._unzip, modelIdentifier=self.md.coSimulation.modelIdentifier,
+                      instanceName="plant")
+        if fmi == 2:
+            from fmpy.fmi2 import FMU2Slave
+
+            self.fmu = FMU2Slave(guid=self.md.guid, **kwargs)
+            self.fmu.instantiate(loggingOn=False, callbacks=self._fmi2_callbacks())
+            self.fmu.setupExperiment(startTime=0.0)
+            self.fmu.enterInitializationMode()
+        else:
+            from fmpy.fmi3 import FMU3Slave
+
+            self.fmu = FMU3Slave(guid=self.md.guid, **kwargs)
+
+            def log3(env, status, category, message):
+                self.messages.append(message.decode("utf-8", "replace"))
+
+            self.fmu.instantiate(loggingOn=False, logMessage=log3)
+            self.fmu.enterInitializationMode(startTime=0.0)
+        for name, value in (params or {}).items():
+            self.set(name, value)
+        self.fmu.exitInitializationMode()
+        self.t = 0.0
+
+    def _fmi2_callbacks(self):
+        from ctypes import byref
+
+        from fmpy import calloc, free
+        from fmpy.fmi2 import (
+            fmi2CallbackAllocateMemoryTYPE,
+            fmi2CallbackFreeMemoryTYPE,
+            fmi2CallbackFunctions,
+            fmi2CallbackLoggerTYPE,
+        )
+        from fmpy.logging import addLoggerProxy
+
+        def log2(env, instance_name, status, category, message):
+            self.messages.append(message.decode("utf-8", "replace"))
+
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(log2)
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        addLoggerProxy(byref(cb))
+        self._callbacks = cb  # keep alive
+        return cb
+
+    def set(self, name: str, value) -> None:
+        v = self.vars[name]
+        vr = [v.valueReference]
+        f = self.fmu
+        if v.type in ("Real", "Float64"):
+            (f.setReal if self.fmi == 2 else f.setFloat64)(vr, [float(value)])
+        elif v.type in ("Integer", "Int32"):
+            (f.setInteger if self.fmi == 2 else f.setInt32)(vr, [int(value)])
+        elif v.type == "Boolean":
+            f.setBoolean(vr, [bool(value)])
+        else:
+            f.setString(vr, [str(value)])
+
+    def get(self, name: str):
+        v = self.vars[name]
+        vr = [v.valueReference]
+        f = self.fmu
+        if v.type in ("Real", "Float64"):
+            return (f.getReal if self.fmi == 2 else f.getFloat64)(vr)[0]
+        if v.type in ("Integer", "Int32"):
+            return (f.getInteger if self.fmi == 2 else f.getInt32)(vr)[0]
+        if v.type == "Boolean":
+            return f.getBoolean(vr)[0]
+        return f.getString(vr)[0]
+
+    def reset(self, params: dict | None = None) -> None:
+        """FMI reset, then initialization with ``params`` again (start time 0)."""
+        self.fmu.reset()
+        if self.fmi == 2:
+            self.fmu.setupExperiment(startTime=0.0)
+            self.fmu.enterInitializationMode()
+        else:
+            self.fmu.enterInitializationMode(startTime=0.0)
+        for name, value in (params or {}).items():
+            self.set(name, value)
+        self.fmu.exitInitializationMode()
+        self.t = 0.0
+
+    def step(self, h: float) -> None:
+        self.fmu.doStep(currentCommunicationPoint=self.t, communicationStepSize=h)
+        self.t += h
+
+    def run(self, n_steps: int, h: float, outputs, inputs=None) -> dict:
+        """n_steps doSteps of size h; ``inputs(t) -> dict`` sets inputs before each step.
+        Returns arrays of the outputs at t = 0, h, ..., n_steps h (key "time" too)."""
+        rec = {name: [self.get(name)] for name in outputs}
+        rec["time"] = [self.t]
+        for _ in range(n_steps):
+            if inputs is not None:
+                for name, value in inputs(self.t).items():
+                    self.set(name, value)
+            self.step(h)
+            for name in outputs:
+                rec[name].append(self.get(name))
+            rec["time"].append(self.t)
+        return {k: np.asarray(v) for k, v in rec.items()}
+
+    def close(self) -> None:
+        try:
+            self.fmu.terminate()
+        except Exception:  # already in the error state
+            pass
+        self.fmu.freeInstance()
+        import shutil
+
+        shutil.rmtree(self._unzip, ignore_errors=True)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def affine_1dof(p: Params1DOF, tau: float, K: float = 0.0, v_env: float = 0.0, theta_c: float = 0.0):
+    """(A, b) of dx/dt = A x + b, x = (theta_m, dtheta_m, theta_l, dtheta_l), for a constant
+    torque, friction off, written from paper 2's (3), (5), (6) and, in contact with the
+    force active (object on the positive side), (13)."""
+    m, l, c = p.m, p.l, p.c
+    A = np.array([
+        [0.0, 1.0, 0.0, 0.0],
+        [-c / p.J, -p.v / p.J, c / p.J, 0.0],
+        [0.0, 0.0, 0.0, 1.0],
+        [c / (m * l**2), 0.0, -c / (m * l**2) - K / m, -(p.v0 + v_env) / m],
+    ])
+    b = np.array([0.0, tau / p.J, 0.0, K / m * theta_c])
+    return A, b
+
+
+def propagate_affine(A: np.ndarray, b: np.ndarray, x0, t: float) -> np.ndarray:
+    """Exact solution x(t) of dx/dt = A x + b from x(0) = x0 (augmented matrix exponential)."""
+    from scipy.linalg import expm
+
+    n = len(x0)
+    M = np.zeros((n + 1, n + 1))
+    M[:n, :n] = A
+    M[:n, n] = b
+    E = expm(M * t)
+    return E[:n, :n] @ np.asarray(x0, dtype=float) + E[:n, n]
+
+
+def failed_initialization_log(path, params: dict, fmi: int = 2) -> str:
+    """Initialize with ``params``, expecting fmiError; return the FMU's log messages.
+
+    Raises
+    ------
+    AssertionError
+        If the initialization succeeded.
+    """
+    from fmpy.fmi1 import FMICallException
+
+    runner = PlantRunner.__new__(PlantRunner)
+    try:
+        PlantRunner.__init__(runner, path, params, fmi=fmi)
+    except FMICallException:
+        runner.fmu.freeInstance()
+        return " ".join(runner.messages)
+    runner.close()
+    raise AssertionError(f"initialization with {params} succeeded, expected an error")

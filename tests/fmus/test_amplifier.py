@@ -4,154 +4,87 @@ parameter and input validation (through fmpy, FMI 2.0 and 3.0)."""
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
-from ctypes import byref
 from pathlib import Path
 
 import numpy as np
 import pytest
-from fmpy import extract, read_model_description
-from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (
-    FMU2Slave,
-    fmi2CallbackAllocateMemoryTYPE,
-    fmi2CallbackFreeMemoryTYPE,
-    fmi2CallbackFunctions,
-    fmi2CallbackLoggerTYPE,
-)
-from fmpy.fmi3 import FMU3Slave
-from fmpy import calloc, free
-from fmpy.logging import addLoggerProxy
+from fmpy import extract
+from fmu_harness import FMICallException, Slave
 
 import fmus
 
 MODEL = "MotorAmplifier"
 
 
-# ---- a small fmpy driver (FMI 2.0 and 3.0 co-simulation) --------------------------------------
-
-
-class Slave:
-    """One FMU instance driven through fmpy's FMU2Slave / FMU3Slave, with its log captured.
+class Sensor:
+    """A :class:`fmu_harness.Slave` with keyword set, its own clock and reset + re-initialize.
 
     Parameters
     ----------
+    fmu
+        Path of the ``.fmu``.
     unzip_dir
-        Directory the ``.fmu`` was extracted to.
-    md
-        Its model description (``fmpy.read_model_description``).
+        The folder it was extracted to (shared by the instances of a test module).
     """
 
-    def __init__(self, unzip_dir: str, md) -> None:
-        self.md = md
-        self.fmi = 3 if md.fmiVersion.startswith("3") else 2
-        self.vars = {v.name: v for v in md.modelVariables}
-        kwargs = dict(guid=md.guid, unzipDirectory=unzip_dir, instanceName="sensor",
-                      modelIdentifier=md.coSimulation.modelIdentifier)
-        self.messages: list[str] = []
+    def __init__(self, fmu: Path, unzip_dir: Path) -> None:
+        self.slave = Slave(fmu, unzip_dir=unzip_dir, logging_on=True)
+        self.slave.instantiate()
         self.params: dict[str, object] = {}
         self.time = 0.0
-        self.freed = False
-        if self.fmi == 2:
-            self.fmu = FMU2Slave(**kwargs)
-            cb = fmi2CallbackFunctions()
-            cb.logger = fmi2CallbackLoggerTYPE(lambda env, name, status, cat, msg: self._log(msg))
-            cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-            cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-            addLoggerProxy(byref(cb))
-            self._callbacks = cb  # keep alive
-            self.fmu.instantiate(callbacks=cb, loggingOn=True)
-        else:
-            self.fmu = FMU3Slave(**kwargs)
-            self.fmu.instantiate(loggingOn=True, logMessage=lambda env, status, cat, msg: self._log(msg))
-
-    def _log(self, message: bytes) -> None:
-        self.messages.append(message.decode("utf-8", "replace"))
 
     @property
     def log(self) -> str:
         """Everything the FMU logged, one message per line."""
-        return "\n".join(self.messages)
+        return self.slave.log_text()
 
     def set(self, **values: object) -> None:
-        """Set variables by name (the type is taken from the model description)."""
         for name, value in values.items():
-            v = self.vars[name]
-            vr = [v.valueReference]
-            if v.type in ("Real", "Float64"):
-                (self.fmu.setReal if self.fmi == 2 else self.fmu.setFloat64)(vr, [float(value)])
-            elif v.type in ("Integer", "Int32"):
-                (self.fmu.setInteger if self.fmi == 2 else self.fmu.setInt32)(vr, [int(value)])
-            elif v.type == "Boolean":
-                self.fmu.setBoolean(vr, [bool(value)])
-            else:
-                self.fmu.setString(vr, [str(value)])
+            self.slave.set(name, value)
 
     def get(self, name: str) -> float | int | bool | str:
-        """Get one variable by name."""
-        v = self.vars[name]
-        vr = [v.valueReference]
-        if v.type in ("Real", "Float64"):
-            return (self.fmu.getReal if self.fmi == 2 else self.fmu.getFloat64)(vr)[0]
-        if v.type in ("Integer", "Int32"):
-            return (self.fmu.getInteger if self.fmi == 2 else self.fmu.getInt32)(vr)[0]
-        if v.type == "Boolean":
-            return bool(self.fmu.getBoolean(vr)[0])
-        return self.fmu.getString(vr)[0]
+        value = self.slave.get(name)
+        return bool(value) if self.slave.by_name[name].type == "Boolean" else value
 
-    def initialize(self, start: float = 0.0, **params: object) -> None:
-        """Set parameters and inputs (remembered for :meth:`reset`) and run initialization."""
+    def initialize(self, **params: object) -> None:
+        """Set parameters and inputs (remembered for :meth:`reset`) and initialize at t = 0."""
         self.params = dict(params)
-        self.time = start
-        if self.fmi == 2:
-            self.fmu.setupExperiment(startTime=start)
-            self.set(**params)
-            self.fmu.enterInitializationMode()
-        else:
-            self.set(**params)
-            self.fmu.enterInitializationMode(startTime=start)
-        self.fmu.exitInitializationMode()
+        self.time = 0.0
+        self.slave.initialize(0.0, self.params)
 
     def step(self, h: float) -> None:
-        """One communication step of size ``h``."""
-        self.fmu.doStep(self.time, h)
+        self.slave.step(self.time, h)
         self.time += h
 
     def reset(self) -> None:
         """Reset and re-initialize with the same parameters."""
-        self.fmu.reset()
-        self.initialize(0.0, **self.params)
-
-    def close(self) -> None:
-        """Free the instance (also after an error)."""
-        if not self.freed:
-            self.freed = True
-            self.fmu.freeInstance()
+        self.slave.reset()
+        self.initialize(**self.params)
 
 
 @pytest.fixture(scope="module")
-def unzipped(tmp_path_factory: pytest.TempPathFactory) -> dict[int, tuple[str, object]]:
+def unzipped(tmp_path_factory: pytest.TempPathFactory) -> dict[int, tuple[Path, Path]]:
     """The model's FMI 2.0 and 3.0 FMUs (built on demand by ``fmus.path``), extracted once."""
     out = {}
     for fmi in (2, 3):
-        path = fmus.path(MODEL, fmi=fmi)
-        target = tmp_path_factory.mktemp(f"{MODEL}_fmi{fmi}")
-        out[fmi] = (extract(str(path), unzipdir=str(target)), read_model_description(str(path)))
+        fmu = fmus.path(MODEL, fmi=fmi)
+        out[fmi] = (fmu, Path(extract(str(fmu), unzipdir=str(tmp_path_factory.mktemp(f"{MODEL}_fmi{fmi}")))))
     return out
 
 
 @pytest.fixture
-def make_slave(unzipped: dict[int, tuple[str, object]]) -> Iterator[Callable[..., Slave]]:
-    """Factory ``make_slave(fmi=2)`` of instances, all freed at teardown."""
-    slaves: list[Slave] = []
+def make_slave(unzipped: dict[int, tuple[Path, Path]]) -> Iterator[Callable[..., Sensor]]:
+    """Factory ``make_slave(fmi=2)`` of initialized-ready instances, all freed at teardown."""
+    sensors: list[Sensor] = []
 
-    def make(fmi: int = 2) -> Slave:
-        slave = Slave(*unzipped[fmi])
-        slaves.append(slave)
-        return slave
+    def make(fmi: int = 2) -> Sensor:
+        sensor = Sensor(*unzipped[fmi])
+        sensors.append(sensor)
+        return sensor
 
     yield make
-    for slave in slaves:
-        slave.close()
+    for sensor in sensors:
+        sensor.slave.free()  # fmpy unloads the library in freeInstance
 
 
 def dac_reference(u: float, v_s: float, bits: int) -> float:

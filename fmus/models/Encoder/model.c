@@ -16,6 +16,13 @@
 
 #include "model.h"
 
+#define TWO_PI 6.283185307179586476925286766559
+
+/* Link-side resolution [rad] for counts_per_rev > 0. */
+static double resolution(const ModelData *d) {
+    return TWO_PI / ((double)d->i32[I_counts_per_rev] * d->f64[F_gear_ratio]);
+}
+
 static int32_t wrap_int32(double k) {
     /* k is an integral double; reduce modulo 2^32 into the int32 range. */
     double m = fmod(k, 4294967296.0);
@@ -38,8 +45,7 @@ static ModelStatus compute_outputs(ModelInstance *inst) {
         d->i32[I_counts] = 0;
         return MODEL_OK;
     }
-    const double two_pi = 6.283185307179586476925286766559;
-    double r = two_pi / ((double)cpr * d->f64[F_gear_ratio]);
+    double r = resolution(d);
     double c = x / r;
     if (fabs(c) > 9.0e15) {
         flx_log_error(inst,
@@ -61,6 +67,15 @@ ModelStatus model_initialize(ModelInstance *inst) {
     if (!(d->f64[F_gear_ratio] > 0.0)) {
         flx_log_error(inst, "Encoder: parameter gear_ratio must be > 0, got %g", d->f64[F_gear_ratio]);
         return MODEL_ERROR;
+    }
+    if (d->i32[I_counts_per_rev] > 0) {
+        double r = resolution(d);
+        if (!isfinite(r) || !(r > 0.0)) {
+            flx_log_error(inst, "Encoder: resolution 2 pi / (counts_per_rev * gear_ratio) = %g rad is not a finite "
+                          "positive number (counts_per_rev = %d, gear_ratio = %g); use a larger gear_ratio",
+                          r, (int)d->i32[I_counts_per_rev], d->f64[F_gear_ratio]);
+            return MODEL_ERROR;
+        }
     }
     if (d->i32[I_counts_per_rev] < 0) {
         flx_log_error(inst, "Encoder: parameter counts_per_rev must be >= 0 (0 = ideal), got %d",

@@ -251,8 +251,8 @@ static ModelStatus parse_impedance_table(ModelInstance *inst, ModelData *d) {
                 flx_log_error(inst,
                               "FlexLink1DOF.impedance_table row %d ('%s'): its steady-state "
                               "penetration Gamma_c/(K l^2) = %g rad must exceed the previous "
-                              "row's %g rad (rows sorted by increasing penetration)",
-                              row, buf, delta, s->imp_delta[n - 1]);
+                              "row's %g rad (rows sorted by increasing penetration); %s",
+                              row, buf, delta, s->imp_delta[n - 1], format);
                 return MODEL_ERROR;
             }
             s->imp_delta[n] = delta;
@@ -321,7 +321,7 @@ ModelStatus model_do_step(ModelInstance *inst, double h) {
     prob.atol = s->atol;
     prob.h_max = d->f64[F_max_substep];
     prob.t_tol = 1e-12;
-    prob.max_steps = 1000000;
+    prob.max_steps = 200000;
     int n_events = 0;
     ModelStatus status = MODEL_OK;
     for (;;) {

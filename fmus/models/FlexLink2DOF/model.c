@@ -320,7 +320,7 @@ ModelStatus model_do_step(ModelInstance *inst, double h) {
     prob.atol = s->atol;
     prob.h_max = d->f64[F_max_substep];
     prob.t_tol = 1e-12;
-    prob.max_steps = 1000000;
+    prob.max_steps = 200000;
     int n_events = 0;
     ModelStatus status = MODEL_OK;
     for (;;) {

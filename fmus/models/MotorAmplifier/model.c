@@ -16,7 +16,7 @@
 #include <math.h>
 
 #include "model.h"
-#include "sensor_signal.h"
+#include "numerics/sensor_signal.h"
 
 /* Clipped and DAC-quantised command voltage; sets *saturated. */
 static double commanded_voltage(const ModelData *d, double u, bool *saturated) {

@@ -21,9 +21,9 @@
 #include <string.h>
 
 #include "model.h"
-#include "sensor_playback.h"
-#include "sensor_rng.h"
-#include "sensor_signal.h"
+#include "numerics/sensor_playback.h"
+#include "numerics/sensor_rng.h"
+#include "numerics/sensor_signal.h"
 
 #define TWO_PI 6.283185307179586476925286766559
 /* Channel-1 tip-angle conversion is singular at cos(theta2) = 0; refuse the last 0.1 rad

@@ -1,0 +1,185 @@
+"""``flexlink run``: run the default scenario or a system file into a fresh run folder."""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import logging
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cosim.builtin import available_systems, builtin_system
+from cosim.errors import CosimError, StepError
+from cosim.master import Master
+from cosim.plots import plot_run
+from cosim.recording import RunResult
+from cosim.scenario import DEFAULT_DURATION, default_system, make_port
+from cosim.system import System
+from cosim.system_toml import load_system
+
+logger = logging.getLogger(__name__)
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``run`` sub-command."""
+    p = subparsers.add_parser(
+        "run",
+        help="run the default scenario (2-DOF robot, paper 1 Fig. 9 disturbance) or a system file",
+        description=(
+            "Run a co-simulation into a fresh run folder (results.npz, run.json, summary.json, "
+            "plot.png). Without SYSTEM: the built-in 2-DOF robot with the paper 1 Fig. 9 "
+            "disturbance on the azimuth strain gauge and the best controller available. SYSTEM is "
+            f"a system TOML file (docs/systems.md) or a built-in name ({', '.join(available_systems())})."
+        ),
+    )
+    p.add_argument("system", nargs="?", help="system TOML file or built-in system name")
+    p.add_argument("--out", type=Path, help="run folder (default: runs/<timestamp>-<name>/)")
+    p.add_argument("--duration", type=float, help="run length [s] (default: the system's stop_time)")
+    p.add_argument("--controller", help="control law name (controller registry, e.g. foc, pd65, dalpha) or 'pd-test'")
+    p.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"], help="override the master algorithm")
+    p.add_argument("--fmi", type=int, choices=[2, 3], help="FMI version of the built-in FMUs")
+    p.add_argument("--no-plot", action="store_true", help="do not draw plot.png")
+    p.add_argument("--json", action="store_true", help="print the run summary as JSON on stdout")
+    p.set_defaults(handler=run_command)
+
+
+def _fresh_folder(base: Path | None, name: str) -> Path:
+    if base is not None:
+        if base.exists() and any(base.iterdir()):
+            raise CosimError(f"run folder {base} exists and is not empty; choose a fresh --out")
+        return base
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    folder = Path("runs") / f"{stamp}-{name}"
+    i = 1
+    while folder.exists():
+        i += 1
+        folder = Path("runs") / f"{stamp}-{name}-{i}"
+    return folder
+
+
+def _load(args: argparse.Namespace) -> tuple[System, str]:
+    if args.system is None:
+        return default_system(fmi=args.fmi), "default scenario (paper 1 Fig. 9 on sg1)"
+    path = Path(args.system)
+    if path.suffix == ".toml" or path.exists():
+        system = load_system(path, check=False)
+        if args.fmi is not None:
+            raise CosimError("--fmi applies to built-in systems only; set 'fmi' per FMU in the TOML file")
+        return system, str(path)
+    return builtin_system(args.system, fmi=args.fmi), f"built-in system {args.system}"
+
+
+class _Progress:
+    """tqdm bar on a terminal, a line every 10 % otherwise (stderr)."""
+
+    def __init__(self, total_s: float, quiet: bool) -> None:
+        self.bar = None
+        self.last = -1
+        self.quiet = quiet
+        self.total_s = total_s
+        if sys.stderr.isatty():
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=round(total_s, 6), unit="s sim", file=sys.stderr, leave=False,
+                            bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} s [{elapsed}<{remaining}]")
+
+    def __call__(self, k: int, n: int) -> None:
+        if self.bar is not None:
+            self.bar.n = round(self.total_s * k / max(n, 1), 6)
+            self.bar.refresh()
+            return
+        decile = (10 * k) // max(n, 1)
+        if decile > self.last and not self.quiet:
+            self.last = decile
+            print(f"  {10 * decile:3d} %  t = {self.total_s * k / max(n, 1):.2f} s", file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def summarize(result: RunResult, folder: Path) -> dict[str, Any]:
+    """Key metrics of a run (also written to ``summary.json``)."""
+    meta = result.metadata
+    metrics: dict[str, Any] = {}
+    for c in result.columns:
+        x = result[c]
+        if not len(x):
+            continue
+        if c.startswith("port."):
+            metrics[f"{c}.max_abs"] = float(np.max(np.abs(x)))
+            metrics[f"{c}.rms"] = float(math.sqrt(np.mean(x * x)))
+        elif c.split(".", 1)[1] in ("phi1", "phi2", "theta_l", "theta1", "theta2", "theta_m", "F_contact"):
+            metrics[f"{c}.final"] = float(x[-1])
+    t = result.time
+    for c in ("plant.phi1", "plant.phi2"):
+        # drift of the tip while the Fig. 9 offset grows (4 s .. end): what the FOC must reject
+        if c in result.columns and len(t) and t[-1] > 4.0:
+            i4 = int(np.searchsorted(t, 4.0))
+            metrics[f"{c}.drift_after_4s"] = float(result[c][-1] - result[c][i4])
+    return {
+        "folder": str(folder),
+        "system": meta.get("system"),
+        "controller": meta.get("controller_name"),
+        "complete": result.complete,
+        "failure": meta.get("failure"),
+        "simulated_s": float(t[-1] - t[0]) if len(t) else 0.0,
+        "steps": meta.get("steps_done"),
+        "algorithm": meta.get("master", {}).get("algorithm"),
+        "step_size": meta.get("master", {}).get("step_size"),
+        "timing": {
+            "wall_s": meta.get("wall_time_s"),
+            "us_per_step": meta.get("us_per_step"),
+            "real_time_factor": meta.get("real_time_factor"),
+        },
+        "metrics": metrics,
+    }
+
+
+def run_command(args: argparse.Namespace) -> int:
+    """Handler of ``flexlink run``."""
+    system, what = _load(args)
+    if args.algorithm:
+        system.settings.algorithm = args.algorithm
+    if args.duration is not None and args.duration > system.settings.stop_time - system.settings.start_time:
+        system.settings.stop_time = system.settings.start_time + args.duration
+    elif args.system is None and args.duration is None:
+        system.settings.stop_time = DEFAULT_DURATION
+    checked = system.check()
+    port, controller = make_port(system, args.controller)
+    folder = _fresh_folder(args.out, system.name)
+    duration = args.duration if args.duration is not None else system.settings.stop_time - system.settings.start_time
+    if not args.json:
+        print(f"running {what} with {controller} for {duration:g} s into {folder}", file=sys.stderr)
+    progress = _Progress(duration, quiet=args.json)
+    failure: StepError | None = None
+    try:
+        with Master(checked) as master:
+            result = master.run(port, duration=duration, out_dir=folder, progress=progress,
+                                metadata={"controller_name": controller, "scenario": what})
+    except StepError as exc:
+        failure = exc
+        result = exc.result
+    finally:
+        progress.close()
+        if port is not None:
+            port.close()
+    if not args.no_plot and result is not None and len(result.time):
+        plot_run(result, folder / "plot.png")
+    summary = summarize(result, folder)
+    (folder / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
+    if args.json:
+        print(json.dumps(summary, indent=2, default=str))
+    else:
+        timing = summary["timing"]
+        print(f"{'stopped early' if failure else 'done'}: {summary['steps']} steps, "
+              f"{timing['us_per_step']:.1f} us/step, {timing['real_time_factor']:.1f}x real time; "
+              f"results in {folder}")
+    if failure is not None:
+        raise failure
+    return 0

@@ -1,0 +1,104 @@
+"""Controller registry: selection by name, overrides, errors; laws are allocation-free per step."""
+
+from __future__ import annotations
+
+import math
+import tracemalloc
+
+import numpy as np
+import pytest
+
+from controller.errors import ControllerError
+from controller.law import ControlLaw
+from controller.registry import LAWS_2DOF, available, make_law
+from controller.trajectory import RestToRestTrajectory
+
+
+def test_available_lists_every_law() -> None:
+    assert available() == ["foc", "ioc57", "ioc58", "ioc59", "pd65", "hpf", "motor-only", "dalpha", "pd"]
+
+
+@pytest.mark.parametrize("name", available())
+def test_every_law_builds_and_implements_the_protocol(name: str) -> None:
+    law = make_law(name)
+    assert isinstance(law, ControlLaw)
+    n_meas, n_cmd = (4, 2) if name in LAWS_2DOF else (2, 1)
+    assert len(law.measured) == n_meas and len(law.commands) == n_cmd
+    assert law.sample_time == (0.002 if name in LAWS_2DOF else 0.001)
+
+
+def test_unknown_name_and_keyword_are_refused_with_the_allowed_values() -> None:
+    with pytest.raises(ControllerError, match="choose one of foc, ioc57"):
+        make_law("lqr")
+    with pytest.raises(ControllerError, match=r"unknown parameter\(s\) gain_k.*allowed: phi_m_deg, w_c"):
+        make_law("foc", gain_k=3.0)
+    with pytest.raises(ControllerError, match="is for the 1dof robot"):
+        make_law("dalpha", robot="2dof")
+    with pytest.raises(ControllerError, match="unknown robot"):
+        make_law("foc", robot="scara")
+
+
+def test_overrides_reach_the_law() -> None:
+    law = make_law("foc", V_s=3.0, sample_time=0.001)
+    assert law.robot.V_s == 3.0 and law.sample_time == 0.001
+    hpf = make_law("hpf")
+    # lambdas computed from (phi_m, w_c) = (70 deg, 20 rad/s): the paper's 136.8 and 18.8
+    assert hpf._lp == pytest.approx((136.8, 136.8), abs=0.05)
+    assert hpf._lv == pytest.approx((18.8, 18.8), abs=0.05)
+    assert make_law("hpf", phi_m_deg=60.0)._lp[0] == pytest.approx(400 * math.cos(math.radians(60)))
+
+
+def test_pd_comparator_refuses_specifications_without_a_stabilising_pd() -> None:
+    # paper 2: at the D^alpha's (60 deg, 30 rad/s) no PD equivalent exists (Theorem 3, (54))
+    with pytest.raises(ControllerError, match=r"\(54\)"):
+        make_law("pd", w_c0=30.0)
+
+
+def _alloc_growth(law, measured: np.ndarray, steps: int = 1000) -> int:
+    out = np.zeros(len(law.commands))
+    for k in range(200):  # warm-up (first-step priming, caches)
+        law.step(k * law.sample_time, measured, out)
+    tracemalloc.start()
+    before = tracemalloc.take_snapshot()
+    for k in range(200, 200 + steps):
+        law.step(k * law.sample_time, measured, out)
+    after = tracemalloc.take_snapshot()
+    tracemalloc.stop()
+    stats = after.compare_to(before, "filename")
+    ignored = ("tracemalloc", "<frozen importlib")
+    return sum(s.size_diff for s in stats
+               if s.size_diff > 0 and not any(x in str(s.traceback) for x in ignored))
+
+
+@pytest.mark.parametrize("name", available())
+def test_step_does_not_allocate(name: str) -> None:
+    # a reference that stays put (an open-loop measurement far from a moving reference would drive
+    # mu^-1 out of its domain); the move-switching path is exercised by the closed-loop tests
+    traj = RestToRestTrajectory((0.01, 0.0), [((0.02, 0.01), 0.5, 1.0)]) if name in LAWS_2DOF else None
+    law = make_law(name, trajectory=traj)
+    if name in LAWS_2DOF:
+        r = law.robot  # at rest on the initial reference: phi = (0.01, 0), theta2 at equilibrium
+        th2 = math.asin(r.Kg / r.Ka)
+        meas = np.array([0.01, th2, 0.0, r.kappa * math.sin(th2)])
+    else:
+        meas = np.array([0.01, 0.001])
+    # over 1000 steps (through a small move for the 2-DOF laws) no memory is kept
+    growth = _alloc_growth(law, meas)
+    assert growth < 2048, f"{name}: {growth} bytes retained over 1000 steps"
+
+
+def test_reset_gives_bit_identical_reruns() -> None:
+    for name in ("foc", "dalpha"):
+        law = make_law(name)
+        rng = np.random.default_rng(3)
+        meas = rng.normal(scale=0.01, size=(500, len(law.measured)))
+        runs = []
+        for _ in range(2):
+            law.reset()
+            out = np.zeros(len(law.commands))
+            trace = []
+            for k, m in enumerate(meas):
+                law.step(k * law.sample_time, m, out)
+                trace.append(out.copy())
+            runs.append(np.array(trace))
+        assert np.array_equal(runs[0], runs[1])

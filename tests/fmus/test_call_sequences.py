@@ -1,0 +1,271 @@
+"""Randomised FMI call sequences (hypothesis): no sequence may crash or hang an FMU, and no
+successful get may return a non-finite Float64.
+
+Each FMU runs in a worker subprocess (this file run as a script), so a segfault is a test failure,
+not a dead pytest. Hypothesis generates >= 1,000 sequences per FMU (every built model, FMI 2 and
+3): random set/get of random value references (valid, wrong-type and unknown) with random values
+(NaN, +-Inf, huge, out of range, valid), doStep with random step sizes (0, negative, huge, NaN)
+and communication points, reset, get/set/free FMU state, (de)serialisation including corrupted
+bytes, terminate, mode changes in any order. A crash or a hang restarts the worker and fails the
+example (hypothesis then shrinks it to a minimal sequence).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import select
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+N_SEQUENCES = int(os.environ.get("FLEXLINK_CALL_SEQUENCES", "1000"))
+SEQUENCE_TIMEOUT = 20.0  # seconds for one sequence before it counts as a hang
+
+HERE = Path(__file__).resolve().parent
+for _path in (str(HERE), str(HERE.parents[1])):  # also when run as the worker script
+    if _path not in sys.path:
+        sys.path.insert(0, _path)
+
+
+# ---- worker (runs in the subprocess) -------------------------------------------------------------
+
+
+def _worker_main(fmu: str) -> None:
+    from fmu_harness import FMICallException, Slave
+
+    template = Slave(Path(fmu))
+    unzip = template.unzip_dir
+    out = sys.stdout
+    out.write(json.dumps({"ready": True}) + "\n")
+    out.flush()
+    for line in sys.stdin:
+        ops = json.loads(line)
+        slave = Slave(Path(fmu), unzip_dir=unzip)
+        violations: list[str] = []
+        statuses: list[str] = []
+        states: list[Any] = []
+        serialized: list[bytes] = []
+        t = 0.0
+        saved_t: list[float] = []
+        try:
+            slave.instantiate()
+        except Exception as exc:  # noqa: BLE001
+            out.write(json.dumps({"violations": [f"instantiate failed: {exc}"], "statuses": []}) + "\n")
+            out.flush()
+            continue
+        for op in ops:
+            kind = op[0]
+            try:
+                if kind == "set":
+                    _, type_, vr, value = op
+                    slave.set_vr(type_, [vr], [value])
+                elif kind == "get":
+                    _, type_, vr = op
+                    values = slave.get_vr(type_, [vr])
+                    if type_ == "Float64" and not all(math.isfinite(x) for x in values):
+                        violations.append(f"get Float64 vr {vr} returned {values}")
+                elif kind == "get_all":
+                    values = slave.read_all()
+                    bad = {k: v for k, v in values.items() if isinstance(v, float) and not math.isfinite(v)}
+                    if bad:
+                        violations.append(f"non-finite outputs {bad}")
+                elif kind == "enter_init":
+                    slave.enter_initialization(op[1], op[2])
+                    t = op[1]
+                elif kind == "exit_init":
+                    slave.exit_initialization()
+                elif kind == "step":
+                    _, h, offset = op
+                    slave.step(t + offset, h)
+                    t = t + offset + h
+                elif kind == "reset":
+                    slave.reset()
+                    t = 0.0
+                elif kind == "terminate":
+                    slave.terminate()
+                elif kind == "get_state":
+                    states.append(slave.get_state())
+                    saved_t.append(t)
+                elif kind == "set_state" and states:
+                    i = op[1] % len(states)
+                    slave.set_state(states[i])
+                    t = saved_t[i]
+                elif kind == "free_state" and states:
+                    i = op[1] % len(states)
+                    slave.free_state(states.pop(i))
+                    saved_t.pop(i)
+                elif kind == "serialize" and states:
+                    serialized.append(slave.serialize(states[op[1] % len(states)]))
+                elif kind == "deserialize" and serialized:
+                    data = bytearray(serialized[op[1] % len(serialized)])
+                    if op[2] is not None and data:  # corrupt one byte
+                        data[op[2] % len(data)] ^= 0x5A
+                    states.append(slave.deserialize(bytes(data)))
+                    saved_t.append(t)
+                elif kind == "logging":
+                    f = slave.raw.fmi3SetDebugLogging if slave.fmi == 3 else slave.raw.fmi2SetDebugLogging
+                    f(slave.raw.component, op[1], 0, None)
+                statuses.append("ok")
+            except FMICallException:
+                statuses.append("error")
+            except Exception as exc:  # noqa: BLE001 - harness errors are reported, not fatal
+                statuses.append(f"exception {type(exc).__name__}: {exc}")
+        for state in states:
+            try:
+                slave.free_state(state)
+            except FMICallException:
+                pass
+        slave.free()
+        out.write(json.dumps({"violations": violations, "statuses": statuses}) + "\n")
+        out.flush()
+
+
+# ---- the test (runs in pytest) --------------------------------------------------------------------
+
+
+class Worker:
+    """A subprocess running one FMU; restarted after a crash or a hang."""
+
+    def __init__(self, fmu: Path) -> None:
+        self.fmu = fmu
+        self.proc: subprocess.Popen[str] | None = None
+        self.crashes = 0
+
+    def start(self) -> None:
+        self.proc = subprocess.Popen([sys.executable, __file__, str(self.fmu)], stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, bufsize=1)
+        ready = self._read(60.0)
+        if ready != {"ready": True}:
+            raise RuntimeError(f"worker for {self.fmu} did not start: {ready}")
+
+    def _read(self, timeout: float) -> Any:
+        assert self.proc and self.proc.stdout
+        readable, _, _ = select.select([self.proc.stdout], [], [], timeout)
+        if not readable:
+            return "hang"
+        line = self.proc.stdout.readline()
+        return json.loads(line) if line else "crash"
+
+    def run(self, ops: list[list[Any]]) -> Any:
+        if self.proc is None or self.proc.poll() is not None:
+            self.start()
+        assert self.proc and self.proc.stdin
+        try:
+            self.proc.stdin.write(json.dumps(ops) + "\n")
+            self.proc.stdin.flush()
+        except BrokenPipeError:
+            result: Any = "crash"
+        else:
+            result = self._read(SEQUENCE_TIMEOUT)
+        if result in ("crash", "hang"):
+            self.crashes += 1
+            self.stop()
+        return result
+
+    def stop(self) -> None:
+        if self.proc is not None:
+            if self.proc.poll() is None:
+                self.proc.kill()
+            self.proc.wait()
+            self.proc = None
+
+
+def _strategies(variables: list[Any], fmi: int):
+    from hypothesis import strategies as st
+
+    floats = st.one_of(
+        st.sampled_from([0.0, -0.0, 1.0, -1.0, math.nan, math.inf, -math.inf, 1e308, -1e308, 1e-308, 1e6, -1e6]),
+        st.floats(allow_nan=True, allow_infinity=True),
+        st.floats(min_value=-10.0, max_value=10.0),
+    )
+    ints = st.one_of(st.sampled_from([0, 1, -1, 2, 3, 2**31 - 1, -(2**31)]), st.integers(-(2**31), 2**31 - 1))
+    strings = st.one_of(st.sampled_from(["", "x", "nonexistent.csv", "%s%n%d", "#r1#"]),
+                        st.text(max_size=30), st.just("y" * 1500))
+    values = {"Float64": floats, "Int32": ints, "Boolean": st.booleans(), "String": strings}
+    vrs = [v.vr for v in variables] or [1]
+    some_vr = st.one_of(st.sampled_from(vrs), st.sampled_from([0, 9999, 2**32 - 1]))
+
+    def set_op(type_):
+        return st.tuples(st.just("set"), st.just(type_), some_vr, values[type_]).map(list)
+
+    # Sets usually target a variable of the matching type (so they get past the type check).
+    matching = [st.tuples(st.just("set"), st.just(v.type), st.just(v.vr), values[v.type]).map(list)
+                for v in variables]
+    steps = st.tuples(st.just("step"),
+                      st.one_of(st.sampled_from([1e-3, 2e-3, 0.0, -1e-3, 0.05, 1.0, math.nan, math.inf]),
+                                st.floats(min_value=-1.0, max_value=2.0, allow_nan=False)),
+                      st.one_of(st.just(0.0), st.just(0.0), st.sampled_from([1e-3, -0.5, math.nan]))).map(list)
+    op = st.one_of(
+        st.one_of(*matching) if matching else set_op("Float64"),
+        st.sampled_from(["Float64", "Int32", "Boolean", "String"]).flatmap(set_op),
+        st.tuples(st.just("get"), st.sampled_from(["Float64", "Int32", "Boolean", "String"]), some_vr).map(list),
+        st.just(["get_all"]),
+        st.tuples(st.just("enter_init"), st.sampled_from([0.0, 1.0, -2.0]),
+                  st.sampled_from([None, 0.5, 10.0])).map(list),
+        st.just(["exit_init"]),
+        steps, steps, steps,
+        st.just(["reset"]),
+        st.just(["terminate"]),
+        st.just(["get_state"]),
+        st.tuples(st.just("set_state"), st.integers(0, 3)).map(list),
+        st.tuples(st.just("free_state"), st.integers(0, 3)).map(list),
+        st.tuples(st.just("serialize"), st.integers(0, 3)).map(list),
+        st.tuples(st.just("deserialize"), st.integers(0, 3), st.one_of(st.none(), st.integers(0, 10**6))).map(list),
+        st.tuples(st.just("logging"), st.booleans()).map(list),
+    )
+    # Most sequences start the usual way so that deep states (step mode) are reached often.
+    prologue = st.sampled_from([[], [["enter_init", 0.0, None], ["exit_init"]],
+                                [["enter_init", 0.0, None], ["exit_init"], ["step", 1e-3, 0.0]]])
+    return st.tuples(prologue, st.lists(op, min_size=1, max_size=25)).map(lambda p: p[0] + p[1])
+
+
+def _fmu_cases() -> list[Any]:
+    from fmu_harness import MODEL_FMI
+
+    return MODEL_FMI
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("model, fmi", _fmu_cases())
+def test_random_call_sequences_never_crash(model: str, fmi: int, built_fmu) -> None:
+    from hypothesis import HealthCheck, given, settings
+
+    from fmu_harness import Slave
+
+    path = built_fmu(model, fmi)
+    probe = Slave(path)
+    variables = probe.variables
+    probe.close()
+    worker = Worker(path)
+    reached = {"sequences": 0, "steps_ok": 0, "errors": 0}
+
+    @settings(max_examples=N_SEQUENCES, deadline=None, database=None, derandomize=True,
+              suppress_health_check=list(HealthCheck))
+    @given(_strategies(variables, fmi))
+    def check(ops: list[list[Any]]) -> None:
+        result = worker.run(ops)
+        assert result not in ("crash", "hang"), f"{model} FMI {fmi}: worker {result} on {ops}"
+        assert not result["violations"], f"{model} FMI {fmi}: {result['violations']} on {ops}"
+        harness = [s for s in result["statuses"] if s.startswith("exception")]
+        assert not harness, f"{model} FMI {fmi}: {harness} on {ops}"
+        reached["sequences"] += 1
+        reached["steps_ok"] += sum(1 for op, s in zip(ops, result["statuses"]) if op[0] == "step" and s == "ok")
+        reached["errors"] += result["statuses"].count("error")
+
+    try:
+        check()
+    finally:
+        worker.stop()
+    # the generator must actually reach step mode and provoke errors, or the test proves little
+    assert reached["sequences"] >= N_SEQUENCES
+    assert reached["steps_ok"] >= N_SEQUENCES // 5, reached
+    assert reached["errors"] >= N_SEQUENCES // 5, reached
+
+
+if __name__ == "__main__":
+    _worker_main(sys.argv[1])
