@@ -19,7 +19,6 @@ Run: ``python bench/closed_loop.py [--duration S] [--controller NAME] [--fmi 2|3
 from __future__ import annotations
 
 import argparse
-import statistics
 import time
 from collections import defaultdict
 

@@ -25,6 +25,12 @@ Defaults worth knowing:
   robot (paper 2 Table 2).
 * 2-DOF ``D_c0 = w^2(phi20*) I`` is computed by (45) from the robot model (``Ka``, ``Kg``), not the
   rounded constants of (55), so the offset-rejection condition (39) holds for the modelled robot.
+  ``C'(s)`` (`controller.design.outer.design_outer`, the FOC realised by ``realisation``) is
+  discretised at Ts by Tustin pre-warped at ``w_c`` (`controller.fractional.discretise`) and run as
+  the balanced state space of `controller.fractional.state_space_realisation`; one realisation per
+  target attitude of the trajectory, built at construction and switched in when each move starts.
+* Inner loops: `controller.design.inner_loop.design_inner_loop` with ``p = -60`` (``eps = 1/60``),
+  discretised by Tustin per partial fraction (`controller.laws.filters.InnerLoopPid`).
 * ``hpf``: gains from `controller.design.highpass.design_static_gains` (``lambda1,2 = w_c^2 cos
   phi_m = 136.8``, ``lambda3,4 = w_c sin phi_m = 18.8``: the paper's published values, reproduced from
   (70 deg, 20 rad/s)) and ``H_hp = 1 - Butterworth_3(0.5 rad/s)`` =

@@ -15,7 +15,9 @@ Two orders are derived from it:
 ``gauss_seidel_order``
     The stepping order of Gauss-Seidel: a topological order of the instance-level connection graph
     (controller excluded: its commands are held over the step); a cycle (feedback between FMUs) is
-    broken at the earliest-declared instance. ``MasterSettings.order`` overrides it.
+    broken at the earliest-declared instance whose inputs from the cycle all come from outputs
+    without direct feedthrough (it steps first, with the others' values at t_k).
+    ``MasterSettings.order`` overrides it.
 """
 
 from __future__ import annotations
@@ -156,11 +158,14 @@ class DependencyGraph:
         if given is not None:
             return list(given)
         succ: dict[str, set[str]] = defaultdict(set)
+        df_in: dict[str, set[str]] = defaultdict(set)  # node -> sources feeding it a feedthrough output
         for c in self.checked.system.connections:
-            si, _ = split_ref(c.source, "source")
+            si, sv = split_ref(c.source, "source")
             ti, _ = split_ref(c.target, "target")
             if si != ti:
                 succ[si].add(ti)
+                if self.depends_on_driven(si, sv):
+                    df_in[ti].add(si)
         remaining = list(self.instances)
         order: list[str] = []
         while remaining:
@@ -170,8 +175,13 @@ class DependencyGraph:
                     if m in indeg:
                         indeg[m] += 1
             ready = [n for n in remaining if indeg[n] == 0]
-            pick = ready[0] if ready else remaining[0]
-            if not ready:
+            if ready:
+                pick = ready[0]
+            else:
+                # feedback between FMUs: break it where the older values come from outputs without
+                # direct feedthrough (states), at the earliest-declared such instance
+                state_fed = [n for n in remaining if not (df_in[n] & set(remaining))]
+                pick = (state_fed or remaining)[0]
                 logger.debug("Gauss-Seidel: feedback among %s broken at '%s'", remaining, pick)
             order.append(pick)
             remaining.remove(pick)

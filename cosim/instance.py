@@ -90,13 +90,16 @@ class FmuInstance:
         Folder where the archive has been extracted.
     log_capacity : int
         How many of the FMU's log messages to keep.
+    logging_on : bool
+        ``loggingOn`` of fmiInstantiate. Some FMUs (pythonfmu) report their errors only with logging
+        on; others (OpenModelica's) then log on every step, which costs time.
     """
 
     def __init__(
-        self, name: str, fmu: FmuFile, unzip_dir: Path, log_capacity: int = 100, debug_logging: bool = False
+        self, name: str, fmu: FmuFile, unzip_dir: Path, log_capacity: int = 100, logging_on: bool = True
     ) -> None:
         self.name = name
-        self.debug_logging = debug_logging
+        self.logging_on = logging_on
         #: set when a call returned error/fatal: only fmiFreeInstance (and fmiReset after error) remain legal
         self.failed_status = 0
         self.file = fmu
@@ -141,7 +144,7 @@ class FmuInstance:
         # Some FMUs (pythonfmu) only log their errors with logging on, and lose them when the
         # categories are restricted with fmiSetDebugLogging: instantiate with logging on and leave
         # the categories alone. (Ours report errors either way and log nothing per step.)
-        logging_on = True
+        logging_on = self.logging_on
 
         def keep(status: int, category: bytes | None, message: bytes | None) -> None:
             text = (message or b"").decode("utf-8", "replace")

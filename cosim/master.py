@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from cosim.errors import PortError, StepError
+from cosim.errors import CosimError, PortError, StepError
 from cosim.fmu_file import FmuFile
 from cosim.graph import DependencyGraph
 from cosim.instance import CallFailed, FmuInstance
@@ -61,8 +61,10 @@ class Master:
         Override the system's ``"gauss-seidel"`` / ``"jacobi"``.
     step_size : float, optional
         Override the communication step.
-    debug_logging : bool
-        Switch on every log category of every FMU (slow; default: warning/error/fatal only).
+    fmu_logging : bool
+        Instantiate the FMUs with ``loggingOn`` (default). Needed by FMUs that report their errors
+        only with logging on (pythonfmu); False speeds up FMUs that log on every step (e.g.
+        OpenModelica's) at the price of losing their messages.
 
     Examples
     --------
@@ -75,9 +77,9 @@ class Master:
         system: System | CheckedSystem,
         algorithm: str | None = None,
         step_size: float | None = None,
-        debug_logging: bool = False,
+        fmu_logging: bool = True,
     ) -> None:
-        self.debug_logging = debug_logging
+        self.fmu_logging = fmu_logging
         if isinstance(system, System):
             if algorithm is not None or step_size is not None:
                 system = system.copy()
@@ -117,7 +119,7 @@ class Master:
                 with zipfile.ZipFile(fmu.path) as archive:  # members checked by FmuFile.open
                     archive.extractall(folder)
                 extracted[fmu.sha256] = folder
-            self.instances[name] = FmuInstance(name, fmu, folder, debug_logging=self.debug_logging)
+            self.instances[name] = FmuInstance(name, fmu, folder, logging_on=self.fmu_logging)
 
     def _build(self) -> None:
         sysdef = self.checked.system
@@ -183,6 +185,11 @@ class Master:
         for name in self.instances:
             for g in self.getters[name]:
                 g(s.start_time)
+        # every parameter's value after initialisation, for the run metadata
+        self._parameters = {
+            name: inst.read([v.name for v in inst.file.variables.values() if v.causality == "parameter"])
+            for name, inst in self.instances.items()
+        }
         self._runs += 1
 
     def _schedule(self, skip_redundant: bool) -> tuple[list, list, list, list, list, list]:
@@ -313,6 +320,12 @@ class Master:
         s = self.settings
         h = s.step_size
         span = (s.stop_time - s.start_time) if duration is None else float(duration)
+        if span > s.stop_time - s.start_time + 1e-9 * h:
+            raise CosimError(
+                f"duration {span} s exceeds the system's stop_time - start_time = "
+                f"{s.stop_time - s.start_time} s (the FMUs are set up with that stop time); raise "
+                "stop_time in the system"
+            )
         n_steps = int(round(span / h))
         every = int(s.record_every)
         n_rows = n_steps // every + 1
@@ -335,11 +348,18 @@ class Master:
         t = t0
         row = 0
         report = max(1, n_steps // 200)
-        wall0 = _time.perf_counter()
         failure: StepError | None = None
+        other: BaseException | None = None
+        # one flat list of calls per step (set inputs, doStep, read outputs, in order)
         jacobi = s.algorithm == "jacobi"
+        if jacobi:
+            step_ops = list(pre) + [f for stepper, gets in steps for f in [stepper, *gets]]
+        else:
+            step_ops = [f for stepper, sets, gets in steps for f in [*sets, stepper, *gets]]
+        wall0 = _time.perf_counter()
         try:
             self._initialize()
+            wall0 = _time.perf_counter()
             while True:
                 t = t0 + k * h
                 if k == 1:  # the first communication point evaluates everything
@@ -361,20 +381,8 @@ class Master:
                     row += 1
                 if k >= n_steps:
                     break
-                if jacobi:
-                    for f in pre:
-                        f(t)
-                    for stepper, gets in steps:
-                        stepper(t)
-                        for g in gets:
-                            g(t)
-                else:
-                    for stepper, sets, gets in steps:
-                        for f in sets:
-                            f(t)
-                        stepper(t)
-                        for g in gets:
-                            g(t)
+                for f in step_ops:
+                    f(t)
                 k += 1
                 if progress is not None and k % report == 0:
                     progress(k, n_steps)
@@ -383,25 +391,40 @@ class Master:
             inst.failed_status = max(inst.failed_status, exc.status)
             failure = StepError(exc.instance, exc.function, exc.status, t, k, list(inst.log))
             logger.error("%s", failure)
+        except BaseException as exc:  # controller error, Ctrl-C ...: keep what was recorded
+            other = exc
         wall = _time.perf_counter() - wall0
-        if progress is not None and failure is None:
+        if progress is not None and failure is None and other is None:
             progress(n_steps, n_steps)
         result = RunResult(
             time=times[:row].copy(),
             columns=list(self.record_columns),
             data=rec[:row].copy(),
             metadata=self._metadata(port, n_steps, k, wall, failure, metadata),
-            complete=failure is None,
+            complete=failure is None and other is None,
         )
+        if other is not None:
+            result.metadata["interrupted"] = f"{type(other).__name__}: {other} at t = {t:.6g} s (step {k})"
         if out_dir is not None:
             result.save(out_dir)
+        if other is not None:
+            raise other
         if failure is not None:
             failure.result = result
             failure.saved_to = str(out_dir) if out_dir is not None else None
             raise failure
         return result
 
-    def _metadata(self, port, n_steps, k, wall, failure, extra) -> dict[str, Any]:
+    def _metadata(
+        self,
+        port: ControllerPort | None,
+        n_steps: int,
+        k: int,
+        wall: float,
+        failure: StepError | None,
+        extra: dict[str, Any] | None,
+    ) -> dict[str, Any]:
+        """The ``run.json`` contents (see `cosim.recording`)."""
         s = self.settings
         sysdef = self.checked.system
         fmus = {}
@@ -413,6 +436,7 @@ class Master:
                 "fmi_version": fmu.model_description.fmiVersion,
                 "sha256": fmu.sha256,
                 "start_values": self.checked.starts.get(name, {}),
+                "parameters": getattr(self, "_parameters", {}).get(name, {}),
             }
         seeds = {f"{n}.{v}": val for n, st in self.checked.starts.items() for v, val in st.items()
                  if v == "seed" or v.endswith(".seed")}
@@ -477,4 +501,4 @@ def run_system(
         return master.run(port, out_dir=out_dir, **kwargs)
 
 
-__all__ = ["Master", "run_system", "FmuFile"]
+__all__ = ["Master", "run_system", "FmuFile"]  # FmuFile re-exported for convenience

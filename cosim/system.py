@@ -176,6 +176,59 @@ class System:
                 self.recorded.append(ref)
         return self
 
+    def replace_fmu(
+        self,
+        name: str,
+        fmu: str | Path,
+        variables: dict[str, str | None],
+        start: dict[str, Any] | None = None,
+        fmi: int | None = None,
+    ) -> "System":
+        """Swap the FMU of instance ``name`` for another one (e.g. a third-party sensor).
+
+        Every connection, controller signal and recorded variable that refers to the instance is
+        renamed with ``variables`` (old variable name -> new name; None drops the connections and
+        recordings of a variable the new FMU does not have). Start values are replaced by ``start``.
+
+        Raises
+        ------
+        SystemDefinitionError
+            A variable of the old FMU is in use and not in ``variables``, or a dropped variable is
+            a controller signal.
+        """
+        if name not in self.components:
+            raise SystemDefinitionError(f"replace_fmu: no instance '{name}' in system '{self.name}'")
+
+        def rename(ref: str, what: str) -> str | None:
+            inst, var = split_ref(ref, what)
+            if inst != name:
+                return ref
+            if var not in variables:
+                raise SystemDefinitionError(
+                    f"replace_fmu('{name}'): {what} {ref!r} uses variable '{var}'; map it in "
+                    f"'variables' (to a variable of the new FMU, or to None to drop it)"
+                )
+            new = variables[var]
+            return None if new is None else f"{name}.{new}"
+
+        conns: list[Connection] = []
+        for c in self.connections:
+            src, dst = rename(c.source, "connection"), rename(c.target, "connection")
+            if src is not None and dst is not None:
+                conns.append(Connection(src, dst))
+        for table, what in ((self.measured, "measured signal"), (self.commands, "command")):
+            for sig, ref in list(table.items()):
+                new = rename(ref, what)
+                if new is None:
+                    raise SystemDefinitionError(
+                        f"replace_fmu('{name}'): {what} '{sig}' reads {ref!r}; it cannot be dropped"
+                    )
+                table[sig] = new
+        self.recorded = [r for r in (rename(ref, "recorded variable") for ref in self.recorded) if r is not None]
+        self.connections = conns
+        self.components[name] = Component(name, str(fmu), fmi, dict(start or {}))
+        return self
+
     def copy(self) -> "System":
         """A deep copy (to vary start values without touching the original)."""
         return copy.deepcopy(self)
@@ -299,7 +352,7 @@ class CheckedSystem:
             what = f"connection {conn.source} -> {conn.target}"
             if src.causality != "output":
                 raise SystemDefinitionError(
-                    f"{what}: '{conn.source}' is a {src.causality}, not an output; connect from an output"
+                    f"{what}: '{conn.source}' has causality {src.causality}, not output; connect from an output"
                 )
             _check_target(what, conn.target, dst)
             if src_inst == dst_inst:
@@ -315,7 +368,7 @@ class CheckedSystem:
             _, v = self.var(ref, f"measured signal '{signal}' ->")
             if v.causality != "output":
                 raise SystemDefinitionError(
-                    f"measured signal '{signal}' -> {ref!r} is a {v.causality}; map it to an output"
+                    f"measured signal '{signal}' -> {ref!r} has causality {v.causality}; map it to an output"
                 )
             if v.type not in SIGNAL_TYPES:
                 raise SystemDefinitionError(
@@ -355,7 +408,7 @@ class CheckedSystem:
 def _check_target(what: str, ref: str, dst: VariableInfo) -> None:
     if dst.causality != "input":
         raise SystemDefinitionError(
-            f"{what}: '{ref}' is a {dst.causality}, not an input; only inputs can be driven"
+            f"{what}: '{ref}' has causality {dst.causality}, not input; only inputs can be driven"
         )
 
 
@@ -393,8 +446,8 @@ def _coerce_start(checked: CheckedSystem, inst: str, name: str, value: Any) -> A
     _, v = checked.var(ref, "start value")
     if v.causality not in ("parameter", "input") or v.variability == "constant":
         raise SystemDefinitionError(
-            f"start value {ref!r}: the variable is a {v.variability} {v.causality}; only parameters "
-            "and inputs take start values"
+            f"start value {ref!r}: the variable has causality {v.causality} and variability "
+            f"{v.variability}; only parameters and inputs take start values"
         )
     kind = v.type
     if kind in ("Float64", "Float32"):

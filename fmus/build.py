@@ -41,8 +41,12 @@ RUNTIME_DIR = PACKAGE_DIR / "runtime"
 NUMERICS_DIR = PACKAGE_DIR / "numerics"
 CMAKE_DIR = PACKAGE_DIR  # fmus/CMakeLists.txt
 
+#: Runtime C sources compiled into every FMU (plus fmi2Functions.c or fmi3Functions.c).
+RUNTIME_SOURCES = ("instance.c", "values.c", "fmu_state.c")
 #: Runtime files staged into every FMU (plus fmi2Functions.c or fmi3Functions.c).
-RUNTIME_FILES = ("model.h", "instance.h", "variable_table.h", "instance.c")
+RUNTIME_FILES = ("model.h", "instance.h", "variable_table.h") + RUNTIME_SOURCES
+#: The FMI interface sources of each version.
+INTERFACE_SOURCES = {2: ("fmi2Functions.c",), 3: ("fmi3Functions.c", "fmi3Unsupported.c")}
 _ZIP_DATE = (2020, 1, 1, 0, 0, 0)  # fixed timestamps: identical inputs give identical archives
 FMI_VERSIONS = (2, 3)
 
@@ -175,7 +179,7 @@ def _numerics_files(folder: Path) -> list[Path]:
 
 def source_files(folder: Path, fmi_version: int) -> list[str]:
     """The C files of the FMU of the model in ``folder``, relative to ``sources/``."""
-    files = ["instance.c", f"fmi{fmi_version}Functions.c"]
+    files = [*RUNTIME_SOURCES, *INTERFACE_SOURCES[fmi_version]]
     files += [p.name for p in _model_files(folder) if p.suffix == ".c"]
     files += [p.relative_to(NUMERICS_DIR.resolve().parent).as_posix()
               for p in _numerics_files(folder) if p.suffix == ".c"]
@@ -191,11 +195,11 @@ def stage_sources(table: ModelTable, folder: Path, fmi_version: int, work_dir: P
     root = Path(work_dir) / "sources"
     root.mkdir(parents=True, exist_ok=True)
     clashes = {p.name for p in _model_files(folder)} & (
-        set(RUNTIME_FILES) | {"fmi2Functions.c", "fmi3Functions.c", "variables.h", "variables_table.c"})
+        set(RUNTIME_FILES) | {f for v in INTERFACE_SOURCES.values() for f in v} | {"variables.h", "variables_table.c"})
     if clashes:
         raise FmuBuildError(
             f"{table.name}: model files {sorted(clashes)} clash with runtime/generated files: rename them")
-    for name in RUNTIME_FILES + (f"fmi{fmi_version}Functions.c",):
+    for name in RUNTIME_FILES + INTERFACE_SOURCES[fmi_version]:
         shutil.copy2(RUNTIME_DIR / name, root / name)
     for path in _model_files(folder):
         shutil.copy2(path, root / path.name)

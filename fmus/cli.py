@@ -33,28 +33,9 @@ def _list(args: argparse.Namespace) -> int:
             print(f"{name}\t(no model.c yet: not buildable)")
             continue
         for fmi in (2, 3):
-            location = fmu_cache.path(name, fmi) if args.build else _existing(name, fmi)
+            location = fmu_cache.locate(name, fmi, build=args.build)
             print(f"{name}\tFMI {fmi}\t{location or '(not built yet: use --build or fmus.path())'}")
     return 0
-
-
-def _existing(name: str, fmi: int) -> Path | None:
-    """The FMU :func:`fmus.path` would return, without building anything."""
-    import os
-
-    from fmus import fmu_cache
-
-    env_dir = os.environ.get(fmu_cache.ENV_FMU_DIR)
-    if env_dir:
-        candidate = Path(env_dir) / f"fmi{fmi}" / f"{name}.fmu"
-        return candidate if candidate.is_file() else None
-    fingerprint = fmu_cache.source_fingerprint()
-    packaged = fmu_cache.BUILT_DIR / f"fmi{fmi}" / f"{name}.fmu"
-    recorded = fmu_cache.BUILT_DIR / fmu_cache.FINGERPRINT_FILE
-    if packaged.is_file() and recorded.is_file() and recorded.read_text().strip() == fingerprint:
-        return packaged
-    cached = fmu_cache.cache_root() / fingerprint[:20] / f"fmi{fmi}" / f"{name}.fmu"
-    return cached if cached.is_file() else None
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

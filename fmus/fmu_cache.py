@@ -101,28 +101,13 @@ def _check_request(name: str, fmi: int) -> None:
     model_dir(name)  # FmuNotFoundError listing the available models
 
 
-def path(name: str, fmi: int = 2) -> Path:
-    """Path of the built co-simulation FMU of model ``name`` for FMI ``fmi`` (2 or 3).
-
-    Parameters
-    ----------
-    name
-        Model name, e.g. ``"FlexLink2DOF"`` (see :func:`available`).
-    fmi
-        FMI major version, 2 or 3.
-
-    Returns
-    -------
-    pathlib.Path
-        An existing ``.fmu`` file built from the current sources.
+def locate(name: str, fmi: int = 2, *, build: bool = True) -> Path | None:
+    """The FMU :func:`path` returns; with ``build=False`` ``None`` instead of building it.
 
     Raises
     ------
     FmuNotFoundError
-        Unknown model (the message lists the available ones), or ``FLEXLINK_FMU_DIR`` is set
-        but does not contain the FMU.
-    FmuBuildError
-        The on-demand build failed (compiler output in the message).
+        As :func:`path`.
     """
     env_dir = os.environ.get(ENV_FMU_DIR)
     if env_dir:
@@ -140,14 +125,15 @@ def path(name: str, fmi: int = 2) -> Path:
     if packaged.is_file() and recorded.is_file():
         if recorded.read_text().strip() == fingerprint:
             return packaged
-        logger.info("installed %s is stale (sources changed): building it in the cache", packaged)
-
-    from fmus.build import build_fmu
+        logger.info("installed %s is stale (sources changed): using the cache", packaged)
 
     folder = cache_root() / fingerprint[:20]
     target = folder / f"fmi{fmi}" / f"{name}.fmu"
-    if target.is_file():
-        return target
+    if target.is_file() or not build:
+        return target if target.is_file() else None
+
+    from fmus.build import build_fmu
+
     with _file_lock(folder / f".{name}-fmi{fmi}.lock"):
         if not target.is_file():  # another process may have built it while we waited
             logger.info("building %s (FMI %d) into %s", name, fmi, folder)
@@ -155,3 +141,31 @@ def path(name: str, fmi: int = 2) -> Path:
             if built != target:  # pragma: no cover - layout contract of build_fmu
                 raise FmuBuildError(f"build_fmu wrote {built}, expected {target}")
     return target
+
+
+def path(name: str, fmi: int = 2) -> Path:
+    """Path of the built co-simulation FMU of model ``name`` for FMI ``fmi`` (2 or 3).
+
+    Parameters
+    ----------
+    name
+        Model name, e.g. ``"FlexLink2DOF"`` (see :func:`available`).
+    fmi
+        FMI major version, 2 or 3.
+
+    Returns
+    -------
+    pathlib.Path
+        An existing ``.fmu`` file built from the current sources (built now if needed).
+
+    Raises
+    ------
+    FmuNotFoundError
+        Unknown model (the message lists the available ones), or ``FLEXLINK_FMU_DIR`` is set
+        but does not contain the FMU.
+    FmuBuildError
+        The on-demand build failed (compiler output in the message).
+    """
+    found = locate(name, fmi, build=True)
+    assert found is not None
+    return found

@@ -157,12 +157,11 @@ def model_description_xml(table: ModelTable, fmi_version: int, token: str,
         lines += _log_categories_xml("  ")
         lines += _default_experiment_xml(table, "  ")
         lines.append("  <ModelVariables>")
-        lines += ["    <ScalarVariable name=\"time\" valueReference=\"0\" causality=\"independent\" "
-                  "variability=\"continuous\" description=\"Simulation time\">",
-                  "      <Real unit=\"s\"/>", "    </ScalarVariable>"]
-        index = {"time": 1}
+        # No explicit "time" variable in FMI 2: the FMI Library (libcosim) rejects an independent
+        # variable without start. The runtime still answers value reference 0 with the time.
+        index = {}
         for i, v in enumerate(table.variables):
-            index[v.name] = i + 2
+            index[v.name] = i + 1
             lines += _fmi2_variable(v)
         lines.append("  </ModelVariables>")
         lines.append("  <ModelStructure>")

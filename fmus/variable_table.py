@@ -12,7 +12,7 @@ import logging
 import math
 import re
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -347,14 +347,8 @@ def _parse_variable(ctx: _Context, raw: Any, position: int, units: dict[str, Uni
             raise ctx.error('depends_on must be a list of input names, e.g. ["tau1"]', name)
         if len(set(depends_on)) != len(depends_on):
             raise ctx.error(f"depends_on lists an input twice: {depends_on}", name)
-        variable = _replace(variable, depends_on=tuple(depends_on))
+        variable = replace(variable, depends_on=tuple(depends_on))
     return variable
-
-
-def _replace(v: Variable, **changes: Any) -> Variable:
-    from dataclasses import replace
-
-    return replace(v, **changes)
 
 
 def _within(v: Variable, x: float | int) -> bool:

@@ -123,14 +123,15 @@ class TustinFilter:
 class StateSpaceChannels:
     """A discrete state-space system ``x+ = A x + B e, y = C x + D e`` run on ``channels`` inputs.
 
-    All channels share (A, B, C, D) (SISO); the state is an ``(n, channels)`` array. `step` reads
-    ``e`` and writes ``y`` (both shape ``(channels,)``) using preallocated buffers only.
+    All channels share (A, B, C, D) (SISO). Per sample, one matrix product of the stacked system
+    ``[x+; y] = [[A, B], [C, D]] [x; e]`` updates every channel at once (two state buffers are
+    swapped, so nothing is allocated).
     """
 
     def __init__(self, A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, channels: int) -> None:
         A = np.atleast_2d(np.asarray(A, dtype=float))
-        n = A.shape[0]
-        B = np.asarray(B, dtype=float).reshape(n, -1)
+        n = A.shape[0] if A.size else 0
+        B = np.asarray(B, dtype=float).reshape(n, -1) if n else np.zeros((0, 1))
         C = np.asarray(C, dtype=float).reshape(-1, n) if n else np.zeros((1, 0))
         D = np.asarray(D, dtype=float).reshape(-1)
         if B.shape[1] != 1 or C.shape[0] != 1 or D.size != 1:
@@ -139,42 +140,71 @@ class StateSpaceChannels:
             )
         self.n = n
         self.channels = channels
-        self.A = np.array(A, order="C", copy=True)  # own copies: retuning writes into them
-        self.B = np.array(B, order="C", copy=True)  # (n, 1): broadcasts against e (channels,)
-        self.C = np.array(C, order="C", copy=True)  # (1, n)
-        self.D = float(D[0])
-        self.x = np.zeros((n, channels))
-        self._ax = np.zeros((n, channels))
-        self._be = np.zeros((n, channels))
-        self._cx = np.zeros((1, channels))
+        self.M = np.zeros((n + 1, n + 1))
+        self.M[:n, :n] = A
+        self.M[:n, n] = B[:, 0]
+        self.M[n, :n] = C[0]
+        self.M[n, n] = D[0]
+        self._cur = np.zeros((n + 1, channels))
+        self._nxt = np.zeros((n + 1, channels))
 
-    def set_matrices(self, A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray) -> None:
-        """Replace (A, B, C, D) by a realisation of the same order, keeping the state (retuning)."""
-        other = StateSpaceChannels(A, B, C, D, self.channels)
+    @property
+    def A(self) -> np.ndarray:
+        """State matrix (a view into the stacked matrix)."""
+        return self.M[: self.n, : self.n]
+
+    @property
+    def B(self) -> np.ndarray:
+        """Input matrix, shape (n, 1) (a view)."""
+        return self.M[: self.n, self.n :]
+
+    @property
+    def C(self) -> np.ndarray:
+        """Output matrix, shape (1, n) (a view)."""
+        return self.M[self.n :, : self.n]
+
+    @property
+    def D(self) -> float:
+        """Feedthrough."""
+        return float(self.M[self.n, self.n])
+
+    @property
+    def x(self) -> np.ndarray:
+        """Current state, shape (n, channels) (a view)."""
+        return self._cur[: self.n]
+
+    def adopt(self, other: "StateSpaceChannels") -> None:
+        """Take the matrices of ``other`` (same order), keeping the state (retuning, no allocation)."""
         if other.n != self.n:
             raise FilterDesignError(
                 f"retuned controller has order {other.n}, the running one {self.n}; cannot keep state"
             )
-        self.A[...] = other.A
-        self.B[...] = other.B
-        self.C[...] = other.C
-        self.D = other.D
+        self.M[...] = other.M
 
     def reset(self) -> None:
         """Zero the state."""
-        self.x.fill(0.0)
+        self._cur.fill(0.0)
+        self._nxt.fill(0.0)
 
     def step(self, e: np.ndarray, y: np.ndarray) -> None:
-        """One sample: ``y = C x + D e`` then ``x <- A x + B e`` (in place)."""
-        if self.n:
-            np.dot(self.C, self.x, out=self._cx)
-            np.multiply(e, self.D, out=y)
-            y += self._cx[0]
-            np.dot(self.A, self.x, out=self._ax)
-            np.multiply(self.B, e, out=self._be)
-            np.add(self._ax, self._be, out=self.x)
-        else:
-            np.multiply(e, self.D, out=y)
+        """One sample: ``y = C x + D e`` then ``x <- A x + B e`` (``e``, ``y`` shape (channels,))."""
+        cur = self._cur
+        cur[self.n] = e
+        np.dot(self.M, cur, out=self._nxt)
+        y[:] = self._nxt[self.n]
+        self._cur, self._nxt = self._nxt, cur
+
+    def step2(self, e0: float, e1: float) -> tuple[float, float]:
+        """Two-channel `step` on plain floats (the 2-DOF law's hot path)."""
+        cur = self._cur
+        n = self.n
+        cur[n, 0] = e0
+        cur[n, 1] = e1
+        nxt = self._nxt
+        np.dot(self.M, cur, out=nxt)
+        self._cur = nxt
+        self._nxt = cur
+        return float(nxt[n, 0]), float(nxt[n, 1])
 
 
 class InnerLoopCoefficients(Protocol):

@@ -255,18 +255,27 @@ class Force1DofLaw:
         self._r = r
         self._yc = y
 
+    signal_names: tuple[str, ...] = (
+        "stage", "theta_l_est", "theta_l_ref", "theta_m_ref", "y_c", "Gamma_d", "refinements", "saturated",
+    )
+    """Names of `read_signals`' entries (and the keys of `signals`)."""
+
+    def read_signals(self, out: np.ndarray) -> None:
+        """Write the internal signals of the last sample into ``out`` (order: `signal_names`), no allocation."""
+        out[0] = self.stage
+        out[1] = self._thl
+        out[2] = self._r
+        out[3] = self._thm_star
+        out[4] = self._yc
+        out[5] = self._gd
+        out[6] = self.refinements
+        out[7] = self._pid.saturated
+
     def signals(self) -> dict[str, float]:
-        """Recorded internal signals: ``stage``, tip estimate, references, controller output."""
-        return {
-            "stage": float(self.stage),
-            "theta_l_est": self._thl,
-            "theta_l_ref": self._r,
-            "theta_m_ref": self._thm_star,
-            "y_c": self._yc,
-            "Gamma_d": self._gd,
-            "refinements": float(self.refinements),
-            "saturated": float(self._pid.saturated),
-        }
+        """Recorded internal signals: ``stage`` (1-4), tip estimate, references, controller output."""
+        values = np.zeros(len(self.signal_names))
+        self.read_signals(values)
+        return dict(zip(self.signal_names, values.tolist()))
 
     # -- internals ---------------------------------------------------------------------------------
     def _window_clear(self) -> None:

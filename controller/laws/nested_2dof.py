@@ -10,7 +10,8 @@ Per sample (measured ``theta1, theta2, Gamma1, Gamma2``; commands ``q1, q2``):
    static law (18) of the ``hpf`` comparator.
 3. Reference ``phi*, dphi*, ddphi*`` from the rest-to-rest trajectory.
 4. Outer law: ``v = C'(z)(phi_e - phi*) + D_c0 (phi_e - phi*)`` with ``D_c0 = w^2(phi20*) I`` (43)-(46),
-   ``C'`` a discrete state-space realisation (17) of the designed controller (Tustin at Ts),
+   ``C'`` a discrete state-space realisation (17) of the designed controller (Tustin at Ts,
+   pre-warped at ``w_c``; see `controller.registry`),
    retuned for the target attitude of each move when the move starts (the controller state is
    kept: the realisations of one controller differ only in gains). ``hpf``: the static law (18)
    ``v = Lambda_p (phi_e - phi*) + Lambda_v (dphi_e - dphi*)``.
@@ -173,14 +174,12 @@ class Nested2DofLaw:
             if len(orders) != 1:
                 raise ControlLawError(f"outer realisations of different orders {sorted(orders)} per target")
             first = self._realisations[0]
-            self._ss = StateSpaceChannels(first.A, first.B, first.C, first.D, 2)
+            self._ss = StateSpaceChannels(first.A, first.B, first.C, first.D, 2)  # own buffers
         elif static_gains is not None:
             self._mode = "static"
             self._lp = tuple(float(x) for x in static_gains.lambda_pos)
             self._lv = tuple(float(x) for x in static_gains.lambda_vel)
         self._ref = np.zeros((3, 2))
-        self._e = np.zeros(2)
-        self._v = np.zeros(2)
         self.reset()
 
     # -- ControlLaw --------------------------------------------------------------------------------
@@ -202,7 +201,14 @@ class Nested2DofLaw:
         self._v1 = self._v2 = 0.0
 
     def step(self, t: float, measured: np.ndarray, out: np.ndarray) -> None:
-        """Commands ``q1, q2`` [V] of the sample at ``t`` (see the module docstring)."""
+        """Commands ``q1, q2`` [V] of the sample at ``t`` (see the module docstring).
+
+        Raises
+        ------
+        KinematicsError
+            If the commanded fictitious input leaves the domain of ``mu^-1`` (10) (a deflection the
+            link cannot take: the loop has lost the robot).
+        """
         th1 = float(measured[0])
         th2 = float(measured[1])
         g1 = float(measured[2])
@@ -233,13 +239,10 @@ class Nested2DofLaw:
             if mode == "linear":
                 if k != self._move:
                     self._retune(k)
-                e = self._e
-                e[0] = e1
-                e[1] = e2
-                self._ss.step(e, self._v)
+                c1, c2 = self._ss.step2(e1, e2)
                 w2 = self._w2
-                v1 = float(self._v[0]) + w2 * e1
-                v2 = float(self._v[1]) + w2 * e2
+                v1 = c1 + w2 * e1
+                v2 = c2 + w2 * e2
             else:
                 lp = self._lp
                 lv = self._lv
@@ -262,32 +265,37 @@ class Nested2DofLaw:
         self._phi1e = ph1
         self._phi2e = ph2
 
+    signal_names: tuple[str, ...] = (
+        "u_hat1", "u_hat2", "phi1_est", "phi2_est", "phi1_ref", "phi2_ref", "v1", "v2", "w2", "move",
+        "saturated1", "saturated2",
+    )
+    """Names of `read_signals`' entries (and the keys of `signals`)."""
+
+    def read_signals(self, out: np.ndarray) -> None:
+        """Write the internal signals of the last sample into ``out`` (order: `signal_names`), no allocation."""
+        out[0] = self._u1
+        out[1] = self._u2
+        out[2] = self._phi1e
+        out[3] = self._phi2e
+        out[4] = self._ref[0, 0]
+        out[5] = self._ref[0, 1]
+        out[6] = self._v1
+        out[7] = self._v2
+        out[8] = self._w2
+        out[9] = self._move
+        out[10] = self._pid1.saturated
+        out[11] = self._pid2.saturated
+
     def signals(self) -> dict[str, float]:
         """Recorded internal signals: inner-loop references, tip estimates and references, ``v``."""
-        return {
-            "u_hat1": self._u1,
-            "u_hat2": self._u2,
-            "phi1_est": self._phi1e,
-            "phi2_est": self._phi2e,
-            "phi1_ref": float(self._ref[0, 0]),
-            "phi2_ref": float(self._ref[0, 1]),
-            "v1": self._v1,
-            "v2": self._v2,
-            "w2": self._w2,
-            "move": float(self._move),
-            "saturated1": float(self._pid1.saturated),
-            "saturated2": float(self._pid2.saturated),
-        }
+        values = np.zeros(len(self.signal_names))
+        self.read_signals(values)
+        return dict(zip(self.signal_names, values.tolist()))
 
     # -- internals ---------------------------------------------------------------------------------
     def _retune(self, k: int) -> None:
         """Adopt the realisation tuned for the target of move ``k`` (at the move's start)."""
-        src = self._realisations[k + 1]
-        ss = self._ss
-        ss.A[...] = src.A
-        ss.B[...] = src.B
-        ss.C[...] = src.C
-        ss.D = src.D
+        self._ss.adopt(self._realisations[k + 1])
         self._w2 = self._w2s[k + 1]
         self._move = k
 
@@ -295,3 +303,25 @@ class Nested2DofLaw:
     def mode(self) -> str:
         """``linear`` (17), ``static`` (18) or ``motor-only``."""
         return self._mode
+
+    @property
+    def realisations(self) -> tuple[StateSpaceChannels, ...]:
+        """Discrete ``C'(z)`` per rest position of the trajectory (initial, then each move's target)."""
+        return tuple(self._realisations)
+
+    @property
+    def w2_per_target(self) -> tuple[float, ...]:
+        """``D_c0 = w2 I`` per rest position of the trajectory (same indexing as `realisations`)."""
+        return tuple(self._w2s)
+
+    @property
+    def w2(self) -> float:
+        """``D_c0`` in use (0 before the first sample)."""
+        return self._w2
+
+    @property
+    def static_gains(self) -> StaticGains | None:
+        """Gains of the static law (18) (``hpf``), else None."""
+        if self._mode != "static":
+            return None
+        return StaticGains(self._lp, self._lv)

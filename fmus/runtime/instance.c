@@ -1,7 +1,7 @@
 /*
  * instance.c -- version-neutral core of the FMI runtime: instance lifecycle, mode state
- * machine, get/set by value reference with type, causality, variability and range checks,
- * lazy output updates, FMU state copies and logging.
+ * machine, logging, and running the model functions (with backup/restore on failure).
+ * values.c holds get/set by value reference, fmu_state.c the FMU state copies.
  *
  * Error policy (FMI 2.0 sec. 2.1.3 / FMI 3.0 sec. 2.2.3): every call that returns an
  * error leaves the instance in the error state (only get, reset and free allowed until
@@ -16,10 +16,7 @@
 
 #include "instance.h"
 
-#define FLX_TIME_VR 0u /* the independent variable "time" (declared in the XML) */
-
-/* Masks of the modes in which a kind of call is allowed. */
-#define MODES_GET (FLX_MODE_INITIALIZATION | FLX_MODE_STEP | FLX_MODE_TERMINATED | FLX_MODE_ERROR)
+/* Modes in which a kind of call is allowed. */
 #define MODES_ANY_BUT_FATAL                                                                       \
     (FLX_MODE_INSTANTIATED | FLX_MODE_INITIALIZATION | FLX_MODE_STEP | FLX_MODE_TERMINATED |      \
      FLX_MODE_ERROR)
@@ -43,26 +40,6 @@ const char *flx_mode_name(FlxMode mode) {
     case FLX_MODE_TERMINATED: return "Terminated";
     case FLX_MODE_ERROR: return "Error";
     case FLX_MODE_FATAL: return "Fatal";
-    }
-    return "unknown";
-}
-
-static const char *causality_name(FlxCausality c) {
-    switch (c) {
-    case FLX_PARAMETER: return "parameter";
-    case FLX_INPUT: return "input";
-    case FLX_OUTPUT: return "output";
-    case FLX_LOCAL: return "local";
-    }
-    return "unknown";
-}
-
-static const char *type_name(FlxType t) {
-    switch (t) {
-    case FLX_FLOAT64: return "Float64";
-    case FLX_INT32: return "Int32";
-    case FLX_BOOLEAN: return "Boolean";
-    case FLX_STRING: return "String";
     }
     return "unknown";
 }
@@ -182,119 +159,10 @@ const char *flx_resource_dir(ModelInstance *inst) {
     return inst->resource_dir ? inst->resource_dir : "";
 }
 
-/* ---- lookup and validation -------------------------------------------------------------- */
-
-static const FlxVariable *find_variable(uint32_t vr) {
-    size_t lo = 0, hi = flx_n_variables;
-    while (lo < hi) {
-        size_t mid = lo + (hi - lo) / 2;
-        if (flx_variables[mid].vr == vr) {
-            return &flx_variables[mid];
-        }
-        if (flx_variables[mid].vr < vr) {
-            lo = mid + 1;
-        } else {
-            hi = mid;
-        }
-    }
-    return NULL;
-}
-
-/* Look up `vr`, check its type. Logs, enters the error state and returns NULL when wrong. */
-static const FlxVariable *lookup(ModelInstance *inst, const char *function, uint32_t vr,
-                                 FlxType type) {
-    const FlxVariable *v = find_variable(vr);
-    if (!v) {
-        flx_fail(inst, "%s: unknown value reference %u in %s (see modelDescription.xml)", function,
-                 (unsigned)vr, MODEL_NAME);
-        return NULL;
-    }
-    if (v->type != type) {
-        flx_fail(inst, "%s: %s.%s (value reference %u) is a %s variable, not %s", function,
-                 MODEL_NAME, v->name, (unsigned)vr, type_name(v->type), type_name(type));
-        return NULL;
-    }
-    return v;
-}
-
-/* May variable v be set in the current mode? */
-static bool settable(ModelInstance *inst, const char *function, const FlxVariable *v) {
-    bool ok = false;
-    switch (v->causality) {
-    case FLX_PARAMETER:
-        if (v->variability == FLX_TUNABLE) {
-            ok = (inst->mode & (FLX_MODE_INSTANTIATED | FLX_MODE_INITIALIZATION | FLX_MODE_STEP)) != 0;
-        } else {
-            ok = (inst->mode & (FLX_MODE_INSTANTIATED | FLX_MODE_INITIALIZATION)) != 0;
-        }
-        break;
-    case FLX_INPUT:
-        ok = (inst->mode & (FLX_MODE_INSTANTIATED | FLX_MODE_INITIALIZATION | FLX_MODE_STEP)) != 0;
-        break;
-    case FLX_OUTPUT:
-    case FLX_LOCAL:
-        flx_fail(inst, "%s: %s.%s has causality %s and cannot be set", function, MODEL_NAME,
-                 v->name, causality_name(v->causality));
-        return false;
-    }
-    if (!ok) {
-        flx_fail(inst, "%s: %s.%s (%s, %s) cannot be set in %s mode", function, MODEL_NAME, v->name,
-                 causality_name(v->causality),
-                 v->variability == FLX_TUNABLE ? "tunable"
-                 : v->variability == FLX_FIXED ? "fixed"
-                                               : "time-varying",
-                 flx_mode_name(inst->mode));
-    }
-    return ok;
-}
-
-static bool in_range(const FlxVariable *v, double x) {
-    if (v->has_min && (v->min_exclusive ? !(x > v->min) : !(x >= v->min))) {
-        return false;
-    }
-    if (v->has_max && (v->max_exclusive ? !(x < v->max) : !(x <= v->max))) {
-        return false;
-    }
-    return true;
-}
-
-static bool check_float64(ModelInstance *inst, const char *function, const FlxVariable *v,
-                          double x) {
-    if (!isfinite(x)) {
-        flx_fail(inst, "%s: %s.%s = %g is not finite: expected %s", function, MODEL_NAME, v->name,
-                 x, v->range);
-        return false;
-    }
-    if (!in_range(v, x)) {
-        flx_fail(inst, "%s.%s = %.16g is out of range: expected %s", MODEL_NAME, v->name, x,
-                 v->range);
-        return false;
-    }
-    return true;
-}
-
-static bool check_int32(ModelInstance *inst, const FlxVariable *v, int32_t x) {
-    if (v->enum_values) {
-        size_t i;
-        for (i = 0; i < v->n_enum_values; i++) {
-            if (v->enum_values[i] == x) {
-                return true;
-            }
-        }
-        flx_fail(inst, "%s.%s = %ld is not one of the allowed values: expected %s", MODEL_NAME,
-                 v->name, (long)x, v->range);
-        return false;
-    }
-    if (!in_range(v, (double)x)) {
-        flx_fail(inst, "%s.%s = %ld is out of range: expected %s", MODEL_NAME, v->name, (long)x,
-                 v->range);
-        return false;
-    }
-    return true;
-}
+/* ---- running model functions ---------------------------------------------------------- */
 
 /* Non-finite Float64 values must never leave the FMU: check what the model computed. */
-static FlxStatus check_model_values(ModelInstance *inst, const char *function) {
+FlxStatus flx_check_model_values(ModelInstance *inst, const char *function) {
     size_t i;
     for (i = 0; i < flx_n_variables; i++) {
         const FlxVariable *v = &flx_variables[i];
@@ -309,14 +177,14 @@ static FlxStatus check_model_values(ModelInstance *inst, const char *function) {
 }
 
 /* Run a model function with backup/restore of the data; maps the model status. */
-static FlxStatus run_model(ModelInstance *inst, const char *function, ModelStatus (*fn)(ModelInstance *)) {
+FlxStatus flx_run_model(ModelInstance *inst, const char *function, ModelStatus (*fn)(ModelInstance *)) {
     ModelStatus ms;
     FlxStatus status;
     memcpy(&inst->step_backup, &inst->data, sizeof inst->data);
     ms = fn(inst);
     status = (FlxStatus)ms;
     if (status <= FLX_WARNING) {
-        if (check_model_values(inst, function) != FLX_OK) {
+        if (flx_check_model_values(inst, function) != FLX_OK) {
             memcpy(&inst->data, &inst->step_backup, sizeof inst->data);
             return FLX_ERROR;
         }
@@ -336,39 +204,20 @@ static FlxStatus run_model(ModelInstance *inst, const char *function, ModelStatu
 }
 
 /* Bring outputs up to date before a get of an output or local. */
-static FlxStatus refresh_outputs(ModelInstance *inst, const char *function) {
+FlxStatus flx_refresh_outputs(ModelInstance *inst, const char *function) {
     if (!inst->data.outputs_stale) {
         return FLX_OK;
     }
     if (inst->mode == FLX_MODE_STEP) {
-        return run_model(inst, function, model_update_outputs);
+        return flx_run_model(inst, function, model_update_outputs);
     }
     if (inst->mode == FLX_MODE_INITIALIZATION) {
         /* Outputs in initialization mode follow from the parameters set so far. */
-        return run_model(inst, function, model_initialize);
+        return flx_run_model(inst, function, model_initialize);
     }
     return FLX_OK; /* terminated / error: report the last values */
 }
 
-static FlxStatus before_get(ModelInstance *inst, const char *function, const uint32_t vr[],
-                            size_t n) {
-    size_t i;
-    if (!flx_allowed(inst, function, MODES_GET)) {
-        return FLX_ERROR;
-    }
-    if (n > 0 && !vr) {
-        return flx_fail(inst, "%s: valueReferences is NULL for %u values", function, (unsigned)n);
-    }
-    if (inst->data.outputs_stale && (inst->mode & (FLX_MODE_STEP | FLX_MODE_INITIALIZATION))) {
-        for (i = 0; i < n; i++) {
-            const FlxVariable *v = find_variable(vr[i]);
-            if (v && (v->causality == FLX_OUTPUT || v->causality == FLX_LOCAL)) {
-                return refresh_outputs(inst, function);
-            }
-        }
-    }
-    return FLX_OK;
-}
 
 /* ---- lifecycle ----------------------------------------------------------------------------- */
 
@@ -493,7 +342,7 @@ FlxStatus flx_exit_initialization(ModelInstance *inst, const char *function) {
         return FLX_ERROR;
     }
     inst->data.time = inst->start_time;
-    status = run_model(inst, function, model_initialize);
+    status = flx_run_model(inst, function, model_initialize);
     if (status == FLX_DISCARD) {
         return flx_fail(inst, "%s: %s could not be initialized", function, MODEL_NAME);
     }
@@ -553,13 +402,13 @@ FlxStatus flx_do_step(ModelInstance *inst, const char *function, double current_
                         function, current_point, step_size, inst->stop_time);
     }
     if (step_size == 0.0) {
-        return refresh_outputs(inst, function);
+        return flx_refresh_outputs(inst, function);
     }
     memcpy(&inst->step_backup, d, sizeof *d);
     ms = model_do_step(inst, step_size);
     status = (FlxStatus)ms;
     if (status <= FLX_WARNING) {
-        if (check_model_values(inst, function) != FLX_OK) {
+        if (flx_check_model_values(inst, function) != FLX_OK) {
             memcpy(d, &inst->step_backup, sizeof *d);
             return FLX_ERROR;
         }
@@ -580,346 +429,4 @@ FlxStatus flx_do_step(ModelInstance *inst, const char *function, double current_
                MODEL_NAME, current_point, step_size);
     enter_error(inst, status);
     return status;
-}
-
-/* ---- values ------------------------------------------------------------------------------ */
-
-FlxStatus flx_get_float64(ModelInstance *inst, const char *function, const uint32_t vr[],
-                          size_t n, double values[]) {
-    size_t i;
-    FlxStatus status = before_get(inst, function, vr, n);
-    if (status > FLX_WARNING) {
-        return status;
-    }
-    for (i = 0; i < n; i++) {
-        const FlxVariable *v;
-        double x;
-        if (vr[i] == FLX_TIME_VR) {
-            values[i] = inst->data.time;
-            continue;
-        }
-        v = lookup(inst, function, vr[i], FLX_FLOAT64);
-        if (!v) {
-            return FLX_ERROR;
-        }
-        x = inst->data.f64[v->index];
-        if (!isfinite(x)) { /* cannot happen (values are checked on the way in); never leak it */
-            values[i] = 0.0;
-            return flx_fail(inst, "%s: %s.%s is not finite", function, MODEL_NAME, v->name);
-        }
-        values[i] = x;
-    }
-    return status;
-}
-
-FlxStatus flx_set_float64(ModelInstance *inst, const char *function, const uint32_t vr[],
-                          size_t n, const double values[]) {
-    size_t i;
-    if (!flx_allowed(inst, function,
-                     FLX_MODE_INSTANTIATED | FLX_MODE_INITIALIZATION | FLX_MODE_STEP)) {
-        return FLX_ERROR;
-    }
-    if (n > 0 && (!vr || !values)) {
-        return flx_fail(inst, "%s: NULL array for %u values", function, (unsigned)n);
-    }
-    for (i = 0; i < n; i++) {
-        const FlxVariable *v;
-        if (vr[i] == FLX_TIME_VR) {
-            return flx_fail(inst, "%s: %s.time is the independent variable and cannot be set",
-                            function, MODEL_NAME);
-        }
-        v = lookup(inst, function, vr[i], FLX_FLOAT64);
-        if (!v || !settable(inst, function, v) || !check_float64(inst, function, v, values[i])) {
-            return FLX_ERROR;
-        }
-        inst->data.f64[v->index] = values[i];
-        inst->data.outputs_stale = true;
-    }
-    return FLX_OK;
-}
-
-FlxStatus flx_get_int32(ModelInstance *inst, const char *function, const uint32_t vr[], size_t n,
-                        int32_t values[]) {
-    size_t i;
-    FlxStatus status = before_get(inst, function, vr, n);
-    if (status > FLX_WARNING) {
-        return status;
-    }
-    for (i = 0; i < n; i++) {
-        const FlxVariable *v = lookup(inst, function, vr[i], FLX_INT32);
-        if (!v) {
-            return FLX_ERROR;
-        }
-        values[i] = inst->data.i32[v->index];
-    }
-    return status;
-}
-
-FlxStatus flx_set_int32(ModelInstance *inst, const char *function, const uint32_t vr[], size_t n,
-                        const int32_t values[]) {
-    size_t i;
-    if (!flx_allowed(inst, function,
-                     FLX_MODE_INSTANTIATED | FLX_MODE_INITIALIZATION | FLX_MODE_STEP)) {
-        return FLX_ERROR;
-    }
-    if (n > 0 && (!vr || !values)) {
-        return flx_fail(inst, "%s: NULL array for %u values", function, (unsigned)n);
-    }
-    for (i = 0; i < n; i++) {
-        const FlxVariable *v = lookup(inst, function, vr[i], FLX_INT32);
-        if (!v || !settable(inst, function, v) || !check_int32(inst, v, values[i])) {
-            return FLX_ERROR;
-        }
-        inst->data.i32[v->index] = values[i];
-        inst->data.outputs_stale = true;
-    }
-    return FLX_OK;
-}
-
-FlxStatus flx_get_boolean(ModelInstance *inst, const char *function, const uint32_t vr[],
-                          size_t n, bool values[]) {
-    size_t i;
-    FlxStatus status = before_get(inst, function, vr, n);
-    if (status > FLX_WARNING) {
-        return status;
-    }
-    for (i = 0; i < n; i++) {
-        const FlxVariable *v = lookup(inst, function, vr[i], FLX_BOOLEAN);
-        if (!v) {
-            return FLX_ERROR;
-        }
-        values[i] = inst->data.b[v->index];
-    }
-    return status;
-}
-
-FlxStatus flx_set_boolean(ModelInstance *inst, const char *function, const uint32_t vr[],
-                          size_t n, const bool values[]) {
-    size_t i;
-    if (!flx_allowed(inst, function,
-                     FLX_MODE_INSTANTIATED | FLX_MODE_INITIALIZATION | FLX_MODE_STEP)) {
-        return FLX_ERROR;
-    }
-    if (n > 0 && (!vr || !values)) {
-        return flx_fail(inst, "%s: NULL array for %u values", function, (unsigned)n);
-    }
-    for (i = 0; i < n; i++) {
-        const FlxVariable *v = lookup(inst, function, vr[i], FLX_BOOLEAN);
-        if (!v || !settable(inst, function, v)) {
-            return FLX_ERROR;
-        }
-        inst->data.b[v->index] = values[i];
-        inst->data.outputs_stale = true;
-    }
-    return FLX_OK;
-}
-
-FlxStatus flx_get_string(ModelInstance *inst, const char *function, const uint32_t vr[], size_t n,
-                         const char *values[]) {
-    size_t i;
-    FlxStatus status = before_get(inst, function, vr, n);
-    if (status > FLX_WARNING) {
-        return status;
-    }
-    for (i = 0; i < n; i++) {
-        const FlxVariable *v = lookup(inst, function, vr[i], FLX_STRING);
-        if (!v) {
-            return FLX_ERROR;
-        }
-        values[i] = inst->data.str[v->index];
-    }
-    return status;
-}
-
-FlxStatus flx_set_string(ModelInstance *inst, const char *function, const uint32_t vr[], size_t n,
-                         const char *const values[]) {
-    size_t i;
-    if (!flx_allowed(inst, function,
-                     FLX_MODE_INSTANTIATED | FLX_MODE_INITIALIZATION | FLX_MODE_STEP)) {
-        return FLX_ERROR;
-    }
-    if (n > 0 && (!vr || !values)) {
-        return flx_fail(inst, "%s: NULL array for %u values", function, (unsigned)n);
-    }
-    for (i = 0; i < n; i++) {
-        const FlxVariable *v = lookup(inst, function, vr[i], FLX_STRING);
-        size_t len;
-        if (!v || !settable(inst, function, v)) {
-            return FLX_ERROR;
-        }
-        if (!values[i]) {
-            return flx_fail(inst, "%s: %s.%s: value is NULL: expected a string", function,
-                            MODEL_NAME, v->name);
-        }
-        len = strlen(values[i]);
-        if (len >= FLX_STRING_MAX) {
-            return flx_fail(inst, "%s: %s.%s is %u characters long: expected at most %u", function,
-                            MODEL_NAME, v->name, (unsigned)len, (unsigned)(FLX_STRING_MAX - 1));
-        }
-        memcpy(inst->data.str[v->index], values[i], len + 1);
-        inst->data.outputs_stale = true;
-    }
-    return FLX_OK;
-}
-
-/* ---- FMU state ----------------------------------------------------------------------------- */
-
-#define FLX_STATE_MAGIC 0x464c5853u /* "FLXS" */
-
-typedef struct {
-    uint32_t magic;
-    uint32_t size;                  /* sizeof(FlxSavedState): detects foreign layouts */
-    uint64_t checksum;              /* FNV-1a of the serialized bytes (0 while computing) */
-    char token[64];                 /* INSTANTIATION_TOKEN of the model that saved it */
-    int32_t mode;                   /* FlxMode at the time of saving */
-    double start_time;
-    int32_t stop_time_defined;
-    double stop_time;
-    ModelData data;
-} FlxSavedState;
-
-#define STATE_MODES (FLX_MODE_INSTANTIATED | FLX_MODE_INITIALIZATION | FLX_MODE_STEP | FLX_MODE_TERMINATED)
-
-static void fill_state(const ModelInstance *inst, FlxSavedState *s) {
-    memset(s, 0, sizeof *s);
-    s->magic = FLX_STATE_MAGIC;
-    s->size = (uint32_t)sizeof *s;
-    strncpy(s->token, INSTANTIATION_TOKEN, sizeof s->token - 1);
-    s->mode = (int32_t)inst->mode;
-    s->start_time = inst->start_time;
-    s->stop_time_defined = inst->stop_time_defined ? 1 : 0;
-    s->stop_time = inst->stop_time;
-    memcpy(&s->data, &inst->data, sizeof s->data);
-}
-
-static bool state_valid(ModelInstance *inst, const char *function, const FlxSavedState *s) {
-    if (!s) {
-        flx_fail(inst, "%s: FMUState is NULL", function);
-        return false;
-    }
-    if (s->magic != FLX_STATE_MAGIC || s->size != sizeof *s ||
-        strncmp(s->token, INSTANTIATION_TOKEN, sizeof s->token - 1) != 0) {
-        flx_fail(inst, "%s: the FMU state was not saved by this %s FMU (token mismatch)", function,
-                 MODEL_NAME);
-        return false;
-    }
-    if (!(s->mode & STATE_MODES)) {
-        flx_fail(inst, "%s: the FMU state holds an invalid mode %ld", function, (long)s->mode);
-        return false;
-    }
-    return true;
-}
-
-FlxStatus flx_get_fmu_state(ModelInstance *inst, const char *function, void **state) {
-    FlxSavedState *s;
-    if (!flx_allowed(inst, function, STATE_MODES)) {
-        return FLX_ERROR;
-    }
-    if (!state) {
-        return flx_fail(inst, "%s: the FMUState pointer is NULL", function);
-    }
-    s = (FlxSavedState *)*state;
-    if (!s) {
-        s = (FlxSavedState *)malloc(sizeof *s);
-        if (!s) {
-            return flx_fail(inst, "%s: out of memory (%u bytes)", function, (unsigned)sizeof *s);
-        }
-    } else if (!state_valid(inst, function, s)) {
-        return FLX_ERROR;
-    }
-    fill_state(inst, s);
-    *state = s;
-    return FLX_OK;
-}
-
-FlxStatus flx_set_fmu_state(ModelInstance *inst, const char *function, const void *state) {
-    const FlxSavedState *s = (const FlxSavedState *)state;
-    if (!flx_allowed(inst, function, STATE_MODES)) {
-        return FLX_ERROR;
-    }
-    if (!state_valid(inst, function, s)) {
-        return FLX_ERROR;
-    }
-    memcpy(&inst->data, &s->data, sizeof inst->data);
-    inst->mode = (FlxMode)s->mode;
-    inst->start_time = s->start_time;
-    inst->stop_time_defined = s->stop_time_defined != 0;
-    inst->stop_time = s->stop_time;
-    return FLX_OK;
-}
-
-FlxStatus flx_free_fmu_state(ModelInstance *inst, const char *function, void **state) {
-    (void)function;
-    (void)inst;
-    if (state && *state) {
-        free(*state);
-        *state = NULL;
-    }
-    return FLX_OK;
-}
-
-size_t flx_serialized_state_size(void) { return sizeof(FlxSavedState); }
-
-/* FNV-1a over the state with the checksum field taken as 0: detects corrupted serialized data. */
-static uint64_t state_checksum(const FlxSavedState *s) {
-    const unsigned char *bytes = (const unsigned char *)s;
-    const size_t skip_begin = offsetof(FlxSavedState, checksum);
-    const size_t skip_end = skip_begin + sizeof s->checksum;
-    uint64_t hash = 1469598103934665603ull;
-    size_t i;
-    for (i = 0; i < sizeof *s; i++) {
-        hash ^= (i >= skip_begin && i < skip_end) ? 0u : bytes[i];
-        hash *= 1099511628211ull;
-    }
-    return hash;
-}
-
-FlxStatus flx_serialize_fmu_state(ModelInstance *inst, const char *function, const void *state,
-                                  unsigned char *buffer, size_t size) {
-    if (!state_valid(inst, function, (const FlxSavedState *)state)) {
-        return FLX_ERROR;
-    }
-    if (!buffer || size != sizeof(FlxSavedState)) {
-        return flx_fail(inst, "%s: buffer of %u bytes: expected %u bytes", function,
-                        (unsigned)size, (unsigned)sizeof(FlxSavedState));
-    }
-    memcpy(buffer, state, sizeof(FlxSavedState));
-    {
-        FlxSavedState copy;
-        memcpy(&copy, state, sizeof copy);
-        copy.checksum = state_checksum(&copy);
-        memcpy(buffer, &copy, sizeof copy);
-    }
-    return FLX_OK;
-}
-
-FlxStatus flx_deserialize_fmu_state(ModelInstance *inst, const char *function,
-                                    const unsigned char *buffer, size_t size, void **state) {
-    FlxSavedState *s;
-    if (!buffer || size != sizeof(FlxSavedState)) {
-        return flx_fail(inst, "%s: serialized state of %u bytes: expected %u bytes", function,
-                        (unsigned)size, (unsigned)sizeof(FlxSavedState));
-    }
-    if (!state) {
-        return flx_fail(inst, "%s: the FMUState pointer is NULL", function);
-    }
-    s = (FlxSavedState *)malloc(sizeof *s);
-    if (!s) {
-        return flx_fail(inst, "%s: out of memory", function);
-    }
-    memcpy(s, buffer, sizeof *s);
-    if (s->checksum != state_checksum(s)) {
-        free(s);
-        return flx_fail(inst, "%s: the serialized state of %s is corrupted (checksum mismatch)",
-                        function, MODEL_NAME);
-    }
-    if (!state_valid(inst, function, s)) {
-        free(s);
-        return FLX_ERROR;
-    }
-    if (*state) {
-        free(*state);
-    }
-    *state = s;
-    return FLX_OK;
 }

@@ -122,4 +122,12 @@ FlxStatus flx_unsupported(ModelInstance *inst, const char *function, const char 
 /* Human-readable name of a mode, for messages. */
 const char *flx_mode_name(FlxMode mode);
 
+/* ---- internal: shared by instance.c and values.c ------------------------------------------ */
+/* Run a model function with backup/restore of the data on failure or non-finite results. */
+FlxStatus flx_run_model(ModelInstance *inst, const char *function, ModelStatus (*fn)(ModelInstance *));
+/* Check that the model left no non-finite Float64 value in the storage. */
+FlxStatus flx_check_model_values(ModelInstance *inst, const char *function);
+/* Bring stale outputs up to date (update_outputs in step mode, initialize in init mode). */
+FlxStatus flx_refresh_outputs(ModelInstance *inst, const char *function);
+
 #endif /* FLX_INSTANCE_H */

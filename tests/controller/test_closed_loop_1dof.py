@@ -22,15 +22,36 @@ TABLE3 = "0.067 6.60 0.16; 0.076 7.34 0.17; 0.101 8.48 0.18; 0.145 9.44 0.19; 0.
 TORQUE_REF = 0.1  # paper 2 experiment 2
 
 
+class SignalRecordingPort(LawPort):
+    """The in-process port, also recording the law's internal signals (``read_signals``) every step."""
+
+    def __init__(self, law, n_steps: int) -> None:
+        super().__init__(law)
+        self.signals = np.zeros((n_steps + 1, len(law.signal_names)))
+        self._k = 0
+        self.exchange = self._exchange
+
+    def reset(self) -> None:
+        super().reset()
+        self._k = 0
+
+    def _exchange(self, t: float, measured: np.ndarray, out: np.ndarray) -> None:
+        self.law.step(t, measured, out)
+        self.law.read_signals(self.signals[self._k])
+        self._k += 1
+
+
 def run(name: str, duration: float, starts: dict, trajectory: RestToRestTrajectory | None = None, **kw):
     system = cosim_builtin.builtin_system("flexlink1dof")
     system.settings.stop_time = duration
     for ref, value in starts.items():
         system.set_start(ref, value)
     law = make_law(name, trajectory=trajectory, torque_ref=TORQUE_REF, **kw)
+    port = SignalRecordingPort(law, int(round(duration / law.sample_time)))
     with Master(system) as master:
-        res = master.run(LawPort(law), duration=duration)
+        res = master.run(port, duration=duration)
     assert res.complete
+    res.law_signals = port.signals[: port._k]
     return res, law
 
 
@@ -59,6 +80,8 @@ def test_contact_is_detected_when_the_tip_touches(foam_runs) -> None:
     touch = res.time[np.argmax(res["plant.in_contact"] > 0.5)]
     assert touch < law.t_contact < touch + 0.1
     assert law.t_contact < law.t_reached < law.t_steady  # stages 2 -> 3 -> 4 in order
+    stage = res.law_signals[:, list(law.signal_names).index("stage")]
+    assert np.all(np.diff(stage) >= 0) and set(np.unique(stage)) == {1.0, 2.0, 3.0, 4.0}
     assert law.stage == 4
 
 

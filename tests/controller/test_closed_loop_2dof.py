@@ -105,9 +105,9 @@ def test_fig9_pd65_keeps_the_steady_error_its_dc_gain_predicts(fig9_runs) -> Non
     e_sim = float(np.mean(err[w, 0]))
     # linear prediction from the law's own realisation: with C'(0) != 0 the estimate error d1 of
     # (25) leaves e = -d1 C'(0) / (w^2 + C'(0)) (paper 1 (60) at s = 0)
-    ss = law._realisations[-1]
+    ss = law.realisations[-1]
     c0 = (ss.C @ np.linalg.solve(np.eye(ss.n) - ss.A, ss.B)).item() + ss.D
-    w2 = law._w2s[-1]
+    w2 = law.w2_per_target[-1]
     gamma = res["sg1.Gamma_meas"][w] - res["plant.Gamma_coup1"][w]
     d1 = float(np.mean(-gamma / (ROBOT.kappa * np.cos(res["plant.theta2"][w]))))
     e_pred = -d1 * c0 / (w2 + c0)
@@ -120,7 +120,7 @@ def test_hpf_scheme_keeps_the_gravity_error_of_63_64() -> None:
     # the 0.5 rad/s high-pass filter removes the gravity torque slowly: look after ~20 s
     res, law, err = run("hpf", 24.0)
     w = window(res, 21.0, 24.0)
-    lam = law._lp[1]
+    lam = law.static_gains.lambda_pos[1]
     predicted = hpf_steady_attitude_error(math.pi / 8, lam, ROBOT.Ka, ROBOT.Kg)  # phi2* - phi2
     assert float(np.mean(-err[w, 1])) == pytest.approx(predicted, rel=0.05)
     assert abs(predicted) > 0.03  # a large error (paper: 0.0443 rad, 22 mm), unlike the FOC's
@@ -134,3 +134,31 @@ def test_foc_with_coulomb_friction_stays_stable_and_close() -> None:
     assert res.complete
     late = window(res, MOVE_END + 1.0, 5.0)
     assert np.max(np.abs(err[late])) < 2e-3
+
+
+def test_gauge_noise_in_the_command_foc_vs_comparators() -> None:
+    # paper 1 Sec. VI-E/G: the FOC's command carries slightly less sensor noise than (59)'s, the ideal
+    # derivative (57) amplifies it several times (it saturated the real motor)
+    noise = {"sg1.noise_type": 1, "sg1.noise_sigma": 5e-4, "sg1.seed": 3,
+             "sg2.noise_type": 1, "sg2.noise_sigma": 5e-4, "sg2.seed": 4}
+    std = {}
+    for name in ("foc", "ioc59", "ioc57"):
+        res, _, _ = run(name, 5.0, noise)
+        std[name] = float(np.std(res["port.q1"][window(res, MOVE_END + 1.0, 5.0)]))
+    assert std["foc"] < std["ioc59"]
+    assert std["ioc57"] > 3.0 * std["foc"]
+
+
+def test_controller_is_retuned_for_each_target_attitude() -> None:
+    from controller.design.attitude import omega2
+    from controller.trajectory import RestToRestTrajectory
+
+    traj = RestToRestTrajectory((0.0, 0.0), [((0.3, math.pi / 8), 0.5, 1.5), ((-0.2, -0.3), 4.0, 1.5)])
+    system_law_kwargs = {"trajectory": traj}
+    res, law, err = run("foc", 8.0, **system_law_kwargs)
+    # D_c0 = w^2(phi20*) I of each move's target (45), computed from the law's robot model
+    assert law.w2_per_target == pytest.approx([omega2(p, ROBOT.Ka, ROBOT.Kg) for p in (0.0, math.pi / 8, -0.3)])
+    assert law.w2 == pytest.approx(omega2(-0.3, ROBOT.Ka, ROBOT.Kg))
+    for a, b in ((3.0, 4.0), (6.5, 8.0)):
+        w = window(res, a, b)
+        assert np.max(np.abs(err[w])) < 1e-4, f"tip error at rest in [{a}, {b}] s"

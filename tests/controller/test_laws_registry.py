@@ -43,9 +43,10 @@ def test_overrides_reach_the_law() -> None:
     assert law.robot.V_s == 3.0 and law.sample_time == 0.001
     hpf = make_law("hpf")
     # lambdas computed from (phi_m, w_c) = (70 deg, 20 rad/s): the paper's 136.8 and 18.8
-    assert hpf._lp == pytest.approx((136.8, 136.8), abs=0.05)
-    assert hpf._lv == pytest.approx((18.8, 18.8), abs=0.05)
-    assert make_law("hpf", phi_m_deg=60.0)._lp[0] == pytest.approx(400 * math.cos(math.radians(60)))
+    assert hpf.static_gains.lambda_pos == pytest.approx((136.8, 136.8), abs=0.05)
+    assert hpf.static_gains.lambda_vel == pytest.approx((18.8, 18.8), abs=0.05)
+    lam60 = make_law("hpf", phi_m_deg=60.0).static_gains.lambda_pos[0]
+    assert lam60 == pytest.approx(400 * math.cos(math.radians(60)))
 
 
 def test_pd_comparator_refuses_specifications_without_a_stabilising_pd() -> None:
@@ -102,3 +103,28 @@ def test_reset_gives_bit_identical_reruns() -> None:
                 trace.append(out.copy())
             runs.append(np.array(trace))
         assert np.array_equal(runs[0], runs[1])
+
+
+def test_a_law_refuses_a_trajectory_near_vertical() -> None:
+    from controller.errors import TrajectoryError
+
+    steep = RestToRestTrajectory((0.0, 0.0), [((0.0, 1.47), 0.5, 3.0)])
+    with pytest.raises(TrajectoryError, match="Remark 1"):
+        make_law("foc", trajectory=steep)
+    with pytest.raises(ControllerError, match="2-axis"):
+        make_law("foc", trajectory=RestToRestTrajectory((0.0,), [((0.5,), 0.0, 1.0)]))
+
+
+@pytest.mark.parametrize("name", ["foc", "hpf", "dalpha"])
+def test_signals_are_readable_without_allocation(name: str) -> None:
+    law = make_law(name)
+    meas = np.zeros(len(law.measured))
+    out = np.zeros(len(law.commands))
+    law.step(0.0, meas, out)
+    buf = np.zeros(len(law.signal_names))
+    law.read_signals(buf)
+    sig = law.signals()
+    assert list(sig) == list(law.signal_names)
+    assert np.array_equal(buf, np.array(list(sig.values())))
+    if name == "dalpha":
+        assert sig["stage"] == 1.0

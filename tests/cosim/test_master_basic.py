@@ -97,3 +97,25 @@ def test_open_loop_port_and_port_checks(gemseo_dir):
         run_system(sysdef)
     with pytest.raises(PortError, match="do not match"):
         run_system(sysdef, OpenLoopPort(["u"], lambda t: [t]))
+
+
+def test_controller_exception_keeps_partial_results(tmp_path, gemseo_dir):
+    def command(t):
+        if t > 0.1 + 1e-9:
+            raise RuntimeError("controller crashed")
+        return [t]
+
+    sysdef = System("crash", 0.01, 1.0).add_fmu("a", gemseo_dir / "add.fmu").command("q", "a.u1").record("a.y")
+    with pytest.raises(RuntimeError, match="controller crashed"):
+        run_system(sysdef, OpenLoopPort(["q"], command), out_dir=tmp_path / "c")
+    back = load_run(tmp_path / "c")
+    assert not back.complete and len(back.time) == 11
+    assert "controller crashed" in back.metadata["interrupted"]
+
+
+def test_duration_beyond_stop_time_refused(gemseo_dir):
+    from cosim.errors import CosimError
+
+    sysdef = System("d", 0.01, 1.0).add_fmu("r", gemseo_dir / "ramp.fmu").record("r.out")
+    with pytest.raises(CosimError, match="exceeds the system's stop_time"):
+        run_system(sysdef, duration=2.0)

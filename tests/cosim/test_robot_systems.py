@@ -114,3 +114,15 @@ def test_1dof_system_runs_with_contact():
     with Master(s) as m:
         r = m.run(OpenLoopPort(["q"], lambda t: [0.8], list(s.measured)), duration=2.0)  # 0.24 N.m > Coulomb 0.12
     assert r["plant.contact_count"][-1] >= 1 and r["plant.F_contact"].max() > 0.0
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_int32_and_boolean_signals_recorded(fmi):
+    s = builtin_system("flexlink2dof", fmi=fmi).record("enc1.counts", "plant.stuck1", "plant.stuck2")
+    with Master(s) as m:
+        r = m.run(OpenLoopPort(["q1", "q2"], lambda t: [0.6, 0.0], list(s.measured)), duration=0.5)
+    counts = r["enc1.counts"]
+    # counts = floor(theta / (2 pi / (2000 * 100))) on the encoder's own reading
+    np.testing.assert_array_equal(counts, np.floor(r["enc1.theta_meas"] / (2 * np.pi / 200000) + 1e-6))
+    assert counts[-1] > 100 and set(np.unique(r["plant.stuck2"])) <= {0.0, 1.0}
+    assert r["plant.stuck1"][0] == 1.0 and r["plant.stuck1"][-1] == 0.0   # motor 1 breaks away

@@ -78,9 +78,9 @@ def test_unknown_variable_names_the_instance_and_suggests(gemseo_dir):
 
 
 def test_causality_errors(gemseo_dir):
-    with pytest.raises(SystemDefinitionError, match="'a.u2' is a input, not an output"):
+    with pytest.raises(SystemDefinitionError, match="'a.u2' has causality input, not output"):
         _base(gemseo_dir).connect("a.u2", "a.u1").check()
-    with pytest.raises(SystemDefinitionError, match="'r.out' is a output, not an input"):
+    with pytest.raises(SystemDefinitionError, match="'r.out' has causality output, not input"):
         _base(gemseo_dir).connect("a.y", "r.out").check()
 
 
@@ -161,3 +161,19 @@ def test_bad_settings(gemseo_dir):
             "a", gemseo_dir / "add.fmu").check()
     with pytest.raises(SystemDefinitionError, match="declared twice"):
         _base(gemseo_dir).add_fmu("r", gemseo_dir / "ramp.fmu")
+
+
+def test_gauss_seidel_order_breaks_feedback_at_state_outputs(gemseo_dir):
+    from cosim.graph import DependencyGraph
+
+    # s2 -> a (add: direct feedthrough) -> s1 -> s2: the cycle must not be broken at s1, whose input
+    # comes from a's feedthrough output (it would step with a stale a.y); 'a' and 's2' are fed by states
+    sysdef = (System("t", 0.01, 1.0).add_fmu("s1", gemseo_dir / "MassSpringSubSystem1.fmu")
+              .add_fmu("a", gemseo_dir / "add.fmu").add_fmu("s2", gemseo_dir / "MassSpringSubSystem2.fmu")
+              .connect("s2.x2", "a.u1").connect("a.y", "s1.x2").connect("s1.x1", "s2.x1"))
+    order = DependencyGraph(sysdef.check()).gauss_seidel_order
+    assert order == ["a", "s1", "s2"]
+    explicit = System("t", 0.01, 1.0, order=["s2", "s1", "a"])
+    explicit.components = sysdef.components
+    explicit.connections = sysdef.connections
+    assert DependencyGraph(explicit.check()).gauss_seidel_order == ["s2", "s1", "a"]

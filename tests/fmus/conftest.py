@@ -131,7 +131,7 @@ PROBE_STATE = textwrap.dedent('''
     #endif
 ''')
 
-# u = 7 -> the model reports an error; u = 13 -> the model (wrongly) produces NaN, which the
+# u = 7 -> the model reports an error; u = 666 -> a fatal error; u = 13 -> the model (wrongly) produces NaN, which the
 # runtime must catch. count > 50 with mode == 0 is a relation the table cannot express.
 PROBE_MODEL = textwrap.dedent('''
     #include <math.h>
@@ -158,6 +158,10 @@ PROBE_MODEL = textwrap.dedent('''
 
     ModelStatus model_do_step(ModelInstance *inst, double h) {
         ModelData *d = flx_data(inst);
+        if (d->f64[F_u] == 666.0) {
+            flx_log_error(inst, "Probe: u = 666 is the test fatal input");
+            return MODEL_FATAL;
+        }
         if (d->f64[F_u] == 7.0) {
             flx_log_error(inst, "Probe: u = 7 is the test failure input");
             d->state.acc = NAN; /* must not leak: the runtime restores the data */

@@ -186,15 +186,22 @@ class Slave:
             self.instantiated = False
 
     def close(self) -> None:
-        """Free the instance, unload the library, remove the extracted folder if ours."""
+        """Free the instance, remove the extracted folder if ours.
+
+        fmpy's ``freeInstance`` already unloads the shared library; unloading it a second time
+        would drop the reference of another live instance of the same FMU (a segfault later), so
+        the library is unloaded here only when no instance was ever freed.
+        """
+        instantiated = self.instantiated
         try:
             self.free()
         finally:
             _FMI2_SINKS.pop(id(self), None)
-            try:
-                self.raw.freeLibrary()
-            except Exception:  # noqa: BLE001 - best effort on teardown
-                pass
+            if not instantiated:
+                try:
+                    self.raw.freeLibrary()
+                except Exception:  # noqa: BLE001 - best effort on teardown
+                    pass
             if self._own_dir and self.unzip_dir:
                 shutil.rmtree(self.unzip_dir, ignore_errors=True)
 

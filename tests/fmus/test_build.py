@@ -25,6 +25,7 @@ from conftest import write_probe_model
 from fmu_harness import MODEL_FMI
 
 ROOT = Path(__file__).resolve().parents[2]
+fmus_dir = Path(fmus.__file__).resolve().parent
 PLATFORM = {2: "linux64", 3: "x86_64-linux"}
 
 
@@ -84,6 +85,10 @@ def test_built_fmu_matches_a_fresh_generation(model: str, fmi: int, built_fmu, t
         for path in folder.iterdir():
             if path.suffix in (".c", ".h"):
                 assert archive.read(f"sources/{path.name}") == path.read_bytes(), path.name
+        for name in archive.namelist():
+            if name.startswith("sources/numerics/"):
+                current = fmus_dir / name.removeprefix("sources/")
+                assert archive.read(name) == current.read_bytes(), name
 
 
 def test_no_generated_files_in_the_source_tree() -> None:

@@ -197,7 +197,7 @@ def _strategies(variables: list[Any], fmi: int):
     matching = [st.tuples(st.just("set"), st.just(v.type), st.just(v.vr), values[v.type]).map(list)
                 for v in variables]
     steps = st.tuples(st.just("step"),
-                      st.one_of(st.sampled_from([1e-3, 2e-3, 0.0, -1e-3, 0.05, 1.0, math.nan, math.inf]),
+                      st.one_of(st.sampled_from([1e-3, 2e-3, 0.0, -1e-3, 0.05, 1.0, 1e3, 1e300, math.nan, math.inf]),
                                 st.floats(min_value=-1.0, max_value=2.0, allow_nan=False)),
                       st.one_of(st.just(0.0), st.just(0.0), st.sampled_from([1e-3, -0.5, math.nan]))).map(list)
     op = st.one_of(

@@ -310,6 +310,19 @@ def test_model_error_restores_data_and_blocks_until_reset(probe: Slave) -> None:
     assert probe.get("acc") == 0.0
 
 
+def test_fatal_error_allows_only_free(probe: Slave) -> None:
+    probe.initialize()
+    probe.set("u", 666.0)
+    with pytest.raises(FMICallException) as info:
+        probe.step(0.0, 0.1)
+    assert info.value.status == 4
+    for call in (lambda: probe.get("y"), probe.reset, lambda: probe.step(0.0, 0.1)):
+        with pytest.raises(FMICallException):
+            call()
+    assert "only free the instance" in probe.log_text()
+    probe.free()
+
+
 def test_model_nan_is_caught_by_the_runtime(probe: Slave) -> None:
     probe.initialize()
     probe.set("u", 13.0)

@@ -97,6 +97,24 @@ def test_start_at_equilibrium_stays_at_rest() -> None:
     assert np.max(np.abs(out["phi2"] - out["phi2"][0])) < 1e-10
 
 
+def test_equilibrium_from_tip_starts_at_rest_on_the_given_tip_angles() -> None:
+    params = dict(motors_locked=True, equilibrium_from_tip=True, phi1_0=0.2, phi2_0=0.0,
+                  theta1_0=0.7, theta2_0=-0.4)  # motor start values are overridden
+    with PlantRunner(fmus.path(MODEL, fmi=2), params, fmi=2) as r:
+        out = r.run(500, H, STATE)
+        p = fmu_params(r)
+    assert out["phi1"][0] == 0.2 and out["phi2"][0] == 0.0
+    assert out["theta1"][0] == 0.2
+    assert abs(out["theta2"][0] - equilibrium_theta2(0.0, p)) < 1e-12
+    assert np.max(np.abs(out["phi2"])) < 1e-10  # at rest: no sag transient
+
+
+def test_equilibrium_from_tip_without_equilibrium_is_refused() -> None:
+    # a link too soft to hold the payload horizontally: Kg/Ka > 1
+    log = failed_initialization_log(fmus.path(MODEL, fmi=2), dict(equilibrium_from_tip=True, kappa=0.01))
+    assert "no static equilibrium" in log and "phi2_0" in log
+
+
 def test_coupling_torques_match_eq5(fmi: int) -> None:
     params = dict(start_at_equilibrium=False, theta1_0=0.1, theta2_0=0.4, phi1_0=0.0, phi2_0=0.2)
     names = STATE + ["Gamma_coup1", "Gamma_coup2", "tip_x", "tip_y", "tip_z"]

@@ -261,10 +261,28 @@ ModelStatus model_initialize(ModelInstance *inst) {
     memset(s, 0, sizeof *s);
     s->Ka = kappa / (m_t * l * l);
     s->Kg = d->f64[F_g] / l;
-    const double th1 = d->f64[F_theta1_0], th2 = d->f64[F_theta2_0];
-    if (!(fabs(th2) < VERTICAL_LIMIT)) return vertical_error(inst, "theta2_0", th2, d->time);
+    double th1 = d->f64[F_theta1_0], th2 = d->f64[F_theta2_0];
     double ph1 = d->f64[F_phi1_0], ph2 = d->f64[F_phi2_0];
-    if (d->b[B_start_at_equilibrium]) {
+    const bool from_tip = d->b[B_equilibrium_from_tip];
+    if (from_tip) {
+        /* static equilibrium of (1)-(3) with the tip at rest at (phi1_0, phi2_0): theta1 = phi1,
+         * Ka sin(theta2 - phi2) = Kg cos(phi2) (paper 1, the line after (43)) */
+        const double ratio = s->Kg / s->Ka * cos(ph2);
+        if (!(fabs(ratio) <= 1.0)) {
+            flx_log_error(inst,
+                          "FlexLink2DOF: no static equilibrium with the tip at phi2_0 = %g rad: "
+                          "expected (Kg/Ka) cos(phi2_0) <= 1, got %g (Ka = kappa/(m_t l^2) = %g, "
+                          "Kg = g/l = %g); stiffen the link or lighten the payload",
+                          ph2, ratio, s->Ka, s->Kg);
+            return MODEL_ERROR;
+        }
+        th1 = ph1;
+        th2 = ph2 + asin(ratio);
+    }
+    if (!(fabs(th2) < VERTICAL_LIMIT)) {
+        return vertical_error(inst, from_tip ? "theta2 (equilibrium of phi2_0)" : "theta2_0", th2, d->time);
+    }
+    if (!from_tip && d->b[B_start_at_equilibrium]) {
         ph1 = th1;
         if (!equilibrium_phi2(s->Ka, s->Kg, th2, &ph2)) {
             flx_log_error(inst,
@@ -277,7 +295,7 @@ ModelStatus model_initialize(ModelInstance *inst) {
         }
     }
     if (!(fabs(ph2) < VERTICAL_LIMIT)) {
-        return vertical_error(inst, d->b[B_start_at_equilibrium] ? "phi2 (equilibrium)" : "phi2_0",
+        return vertical_error(inst, (!from_tip && d->b[B_start_at_equilibrium]) ? "phi2 (equilibrium)" : "phi2_0",
                               ph2, d->time);
     }
     s->y[Y_PHI1] = ph1;

@@ -1,0 +1,139 @@
+"""``flexlink campaign run | list | report``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from campaigns.library import builtin_description, builtin_names, load_campaign
+
+logger = logging.getLogger(__name__)
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``campaign`` with its sub-commands ``run``, ``list`` and ``report``."""
+    p = subparsers.add_parser("campaign", help="batch disturbance-robustness campaigns (docs/campaigns.md)",
+                              description="Run, list and report batch campaigns (docs/campaigns.md).")
+    sub = p.add_subparsers(dest="campaign_command", metavar="SUBCOMMAND")
+    r = sub.add_parser("run", help="run (or resume) a campaign file or a built-in campaign",
+                       description="Run a campaign into --out; running again into the same folder resumes it "
+                                   "(finished runs are skipped).")
+    r.add_argument("campaign", metavar="FILE|NAME", help="campaign TOML file or built-in name (see 'list')")
+    r.add_argument("--out", type=Path, required=True, help="results folder (created; reused to resume)")
+    r.add_argument("--workers", type=int, help="local worker processes (default: all cores)")
+    r.add_argument("--scheduler", metavar="URL", help="Dask scheduler tcp://HOST:PORT instead of the local pool")
+    r.add_argument("--reduced", action="store_true", help="the campaign's short [reduced] form (CI)")
+    r.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
+    r.add_argument("--report", action="store_true", help="write the HTML report when done")
+    r.set_defaults(handler=run_command)
+    ls = sub.add_parser("list", help="list the built-in campaigns")
+    ls.add_argument("--json", action="store_true", help="JSON output")
+    ls.set_defaults(handler=list_command)
+    rep = sub.add_parser("report", help="write PNG plots and an HTML page for a results folder")
+    rep.add_argument("results", type=Path, metavar="RESULTS", help="results folder of 'campaign run'")
+    rep.add_argument("--out", type=Path, help="report folder (default: RESULTS/report)")
+    rep.set_defaults(handler=report_command)
+    p.set_defaults(handler=lambda args: (p.print_help(sys.stderr), 2)[1])
+
+
+class _Progress:
+    """tqdm bar on a terminal, plain log lines (with ETA) otherwise."""
+
+    def __init__(self, quiet: bool) -> None:
+        self.bar: Any = None
+        self.tty = sys.stderr.isatty() and not quiet
+        self.t0 = time.monotonic()
+        self.start = 0
+        self.last_log = 0.0
+
+    def __call__(self, done: int, total: int, row: dict[str, Any] | None) -> None:
+        if row is None:
+            self.start = done
+            self.t0 = time.monotonic()
+            if self.tty:
+                from tqdm import tqdm  # noqa: PLC0415
+
+                self.bar = tqdm(total=total, initial=done, unit="run", file=sys.stderr, dynamic_ncols=True)
+            else:
+                print(f"campaign: {total - done} of {total} runs to do", file=sys.stderr, flush=True)
+            return
+        if self.bar is not None:
+            self.bar.update(1)
+            if row.get("status") != "ok":
+                self.bar.set_postfix_str(f"last: {row.get('status')}")
+            return
+        now = time.monotonic()
+        if now - self.last_log < 2.0 and done < total:
+            return
+        self.last_log = now
+        rate = (done - self.start) / max(now - self.t0, 1e-9)
+        eta = (total - done) / rate if rate > 0 else float("nan")
+        print(f"campaign: {done}/{total} runs done ({60 * rate:.1f} runs/min, ETA {eta:.0f} s)", file=sys.stderr,
+              flush=True)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def run_command(args: argparse.Namespace) -> int:
+    """``flexlink campaign run``."""
+    from campaigns.runner import run_campaign  # noqa: PLC0415
+
+    spec = load_campaign(args.campaign, reduced=args.reduced)
+    progress = _Progress(quiet=False)
+    try:
+        result = run_campaign(spec, args.out, workers=args.workers, scheduler=args.scheduler, progress=progress)
+    finally:
+        progress.close()
+    counts: dict[str, int] = {}
+    for r in result.rows:
+        counts[r.get("status", "?")] = counts.get(r.get("status", "?"), 0) + 1
+    report = None
+    if args.report:
+        from campaigns.report import write_report  # noqa: PLC0415
+
+        report = write_report(args.out)
+    if args.json:
+        print(json.dumps({"campaign": spec.name, "out": str(args.out), "runs": len(result.rows), "status": counts,
+                          "skipped": result.skipped, "wall_s": result.wall_s,
+                          "files": {k: str(v) for k, v in result.files.items()},
+                          "report": str(report) if report else None}, indent=1))
+    else:
+        print(f"campaign {spec.name}: {len(result.rows)} runs "
+              f"({', '.join(f'{v} {k}' for k, v in sorted(counts.items()))}), "
+              f"{result.skipped} resumed, {result.wall_s:.1f} s -> {args.out}")
+        for key, path in result.files.items():
+            print(f"  {key}: {path}")
+        if "summary" in result.files:
+            print(Path(result.files["summary"]).read_text(), end="")
+        if report:
+            print(f"  report: {report}")
+    return 0 if not result.failed else 3
+
+
+def list_command(args: argparse.Namespace) -> int:
+    """``flexlink campaign list``."""
+    names = builtin_names()
+    if args.json:
+        print(json.dumps({n: builtin_description(n) for n in names}, indent=1))
+        return 0
+    width = max(len(n) for n in names)
+    for n in names:
+        spec = load_campaign(n)
+        print(f"{n:<{width}}  {len(spec.runs()):>4} runs  {builtin_description(n)}")
+    return 0
+
+
+def report_command(args: argparse.Namespace) -> int:
+    """``flexlink campaign report``."""
+    from campaigns.report import write_report  # noqa: PLC0415
+
+    page = write_report(args.results, args.out)
+    print(page)
+    return 0

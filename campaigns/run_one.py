@@ -1,0 +1,267 @@
+"""One campaign run: build the system and the law from the parameters, run, measure, judge.
+
+`execute_run` is what every executor calls (in a worker process). FMUs are loaded once per worker:
+a `cosim.master.Master` is cached per system shape (robot, FMI version, Ts, duration, hook) and
+reused for every run of that shape -- `Master.run` resets the instances before each rerun, and
+the run's start values are swapped in by re-validating the system against the already opened FMU
+files (no extraction, no instantiation).
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+import math
+import os
+import time
+import traceback
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from campaigns.errors import CampaignSpecError
+from campaigns.metrics import metrics_1dof, metrics_2dof
+from campaigns.parameters import RunSetup, build_setup
+from campaigns.verdicts import design_verdicts
+
+logger = logging.getLogger(__name__)
+
+SYSTEMS = {"2dof": "flexlink2dof", "1dof": "flexlink1dof"}
+#: Law signals recorded beside the FMU outputs (per robot).
+LAW_SIGNALS = {"2dof": ("u_hat1", "u_hat2", "phi1_ref", "phi2_ref"), "1dof": ("stage", "theta_l_ref")}
+#: FMU outputs the metrics need (added to the built-in system's recording).
+RECORDED = {"2dof": ("plant.phi1", "plant.phi2", "amp1.saturated", "amp2.saturated"),
+            "1dof": ("plant.theta_l", "plant.Gamma_c", "plant.F_contact", "plant.in_contact",
+                     "plant.contact_count", "amp.saturated")}
+#: Link length of the built-in plants [m] (FMU defaults; both papers: 0.505 m).
+LINK_LENGTH = 0.505
+
+_MASTERS: dict[tuple, Any] = {}
+
+
+def make_trajectory(setup: RunSetup) -> Any:
+    """The rest-to-rest tip trajectory of the run (`controller.trajectory.RestToRestTrajectory`)."""
+    from controller.trajectory import RestToRestTrajectory  # noqa: PLC0415
+
+    tr = setup.trajectory
+    if setup.robot == "2dof":
+        return RestToRestTrajectory((0.0, 0.0), [((tr["target1"], tr["target2"]), tr["move_start"],
+                                                  tr["move_duration"])])
+    return RestToRestTrajectory((0.0,), [((tr["target1"],), tr["move_start"], tr["move_duration"])])
+
+
+def make_run_law(setup: RunSetup) -> Any:
+    """The control law of the run (`controller.registry.make_law` with the run's overrides)."""
+    from controller.registry import make_law  # noqa: PLC0415
+
+    return make_law(setup.controller, robot=setup.robot, sample_time=setup.Ts, trajectory=make_trajectory(setup),
+                    **setup.law)
+
+
+def build_system(setup: RunSetup, fmi: int = 2, hook: str = "", params: dict[str, Any] | None = None) -> Any:
+    """The `cosim.system.System` of the run (built-in system + start values + optional hook)."""
+    from cosim.builtin import builtin_system  # noqa: PLC0415
+
+    system = builtin_system(SYSTEMS[setup.robot], fmi=fmi)
+    system.settings.step_size = setup.Ts
+    system.settings.stop_time = setup.duration
+    system.settings.record_every = 1
+    system.record(*RECORDED[setup.robot])
+    for ref, value in setup.starts.items():
+        system.set_start(ref, value)
+    if hook:
+        resolve_hook(hook)(system, dict(params or {}))
+    return system
+
+
+def resolve_hook(hook: str) -> Any:
+    """Import ``"module:function"``."""
+    mod, _, func = hook.partition(":")
+    try:
+        return getattr(importlib.import_module(mod), func)
+    except (ImportError, AttributeError) as exc:
+        raise CampaignSpecError(f"system_hook {hook!r} cannot be imported: {exc}") from exc
+
+
+def _master_for(system: Any, key: tuple) -> Any:
+    from cosim.master import Master  # noqa: PLC0415
+    from cosim.system import CheckedSystem  # noqa: PLC0415
+
+    master = _MASTERS.get(key)
+    if master is None:
+        master = Master(system)
+        _MASTERS[key] = master
+        return master
+    checked = CheckedSystem(system, master.checked.files)
+    checked.validate()                      # coerces and checks this run's start values
+    master.checked.starts = checked.starts  # applied by the next Master.run after its reset
+    return master
+
+
+def close_masters() -> None:
+    """Free every cached master (end of a worker)."""
+    for m in _MASTERS.values():
+        m.close()
+    _MASTERS.clear()
+
+
+class RecordingLawPort:
+    """`cosim.port.LawPort` that also records some of the law's internal signals per step."""
+
+    def __init__(self, law: Any, signals: tuple[str, ...], n: int) -> None:
+        self.law = law
+        self.measured = tuple(law.measured)
+        self.commands = tuple(law.commands)
+        self.sample_time = float(law.sample_time)
+        self.names = tuple(s for s in signals if s in law.signals())
+        self.data = np.full((n, len(self.names)), np.nan)
+        self._k = 0
+
+    def reset(self) -> None:
+        """Reset the law and the record."""
+        self.law.reset()
+        self._k = 0
+
+    def exchange(self, t: float, measured: np.ndarray, out: np.ndarray) -> None:
+        """Step the law, then store its signals."""
+        self.law.step(t, measured, out)
+        k = self._k
+        if k < self.data.shape[0]:
+            sig = self.law.signals()
+            row = self.data[k]
+            for j, name in enumerate(self.names):
+                row[j] = sig[name]
+        self._k = k + 1
+
+    def close(self) -> None:
+        """Nothing to release."""
+
+
+def execute_run(task: dict[str, Any]) -> dict[str, Any]:
+    """Run one task and return its result row (never raises for a failing run).
+
+    Parameters
+    ----------
+    task : dict
+        ``run_id``, ``index``, ``repeat``, ``params`` and ``options`` (``fmi``, ``hook``,
+        ``record``, ``out_dir``; optional ``crash_hook`` for tests).
+
+    Returns
+    -------
+    dict
+        ``run_id``, ``index``, ``repeat``, every parameter, the metrics, the verdicts, ``status``
+        (``ok`` / ``diverged`` / ``failed``), ``error``, ``wall_s``, versions and FMU checksums.
+    """
+    from controller.errors import ControllerError  # noqa: PLC0415
+    from cosim.errors import StepError  # noqa: PLC0415
+
+    opts = task.get("options", {})
+    params = task["params"]
+    row: dict[str, Any] = {"run_id": task["run_id"], "index": task["index"], "repeat": task["repeat"]}
+    row.update({f"p.{k}": v for k, v in params.items()})
+    t0 = time.perf_counter()
+    result = None
+    try:
+        setup = build_setup(params)
+        fmi = int(opts.get("fmi", 2))
+        hook = str(opts.get("hook", ""))
+        system = build_system(setup, fmi, hook, params)
+        key = (setup.robot, fmi, setup.Ts, setup.duration, hook, tuple(sorted(system.components)))
+        master = _master_for(system, key)
+        law = make_run_law(setup)
+        n = int(round(setup.duration / setup.Ts)) + 1
+        port = RecordingLawPort(law, LAW_SIGNALS[setup.robot], n)
+        try:
+            result = master.run(port, duration=setup.duration)
+            error = ""
+        except ControllerError as exc:      # the law gave up mid-run (e.g. unreachable deflection)
+            row.update(_versions({"fmus": {n: {"model_name": f.model_name, "sha256": f.sha256}
+                                           for n, f in master.checked.files.items()}}))
+            row.update(status="diverged", diverged=True, error=f"control law stopped: {type(exc).__name__}: {exc}")
+            row.update(design_verdicts(setup, _env_of(setup)))
+            row["wall_s"] = time.perf_counter() - t0
+            row["pid"] = os.getpid()
+            return row
+        except StepError as exc:
+            result = exc.result
+            error = f"StepError: {exc}"
+            _MASTERS.pop(key, None)   # a failed instance may not be reusable
+            try:
+                master.close()
+            except Exception:  # noqa: BLE001
+                pass
+        data = {c: result.data[:, i] for i, c in enumerate(result.columns)}
+        data["time"] = result.time
+        m = len(result.time)
+        for j, name in enumerate(port.names):
+            data[name] = port.data[:m, j]
+        row.update(_versions(result.metadata))
+        if error:
+            row.update(status="failed", error=error)
+        else:
+            row.update(compute_metrics(setup, data))
+            row["status"] = "diverged" if row.get("diverged") else "ok"
+            row["error"] = ""
+        row.update(design_verdicts(setup, _env_of(setup)))
+        if opts.get("record", True) and opts.get("out_dir"):
+            _save_series(result, port, Path(opts["out_dir"]) / "runs" / task["run_id"], params)
+    except Exception as exc:  # noqa: BLE001 (one failing run must not stop the campaign)
+        logger.error("run %s failed: %s", task["run_id"], exc)
+        row.update(status="failed", error=f"{type(exc).__name__}: {exc}")
+        logger.debug("%s", traceback.format_exc())
+    row["wall_s"] = time.perf_counter() - t0
+    row["pid"] = os.getpid()
+    return row
+
+
+def _env_of(setup: RunSetup) -> tuple[float, float]:
+    """The environment (K, v) the 1-DOF verdict must cover (the plant FMU's defaults: Table 3 row 3)."""
+    env = (float(setup.starts.get("plant.K_env", 8.48)), float(setup.starts.get("plant.v_env", 0.18)))
+    if "plant.impedance_table" in setup.starts:   # the box must hold every row of the table
+        from campaigns.parameters import TABLE3  # noqa: PLC0415
+
+        env = (max(k for _, k, _ in TABLE3), max(v for _, _, v in TABLE3))
+    if setup.starts.get("plant.env_enabled") is False:
+        env = (0.0, 0.0)
+    return env
+
+
+def compute_metrics(setup: RunSetup, data: dict[str, np.ndarray]) -> dict[str, Any]:
+    """Metrics of the run (`campaigns.metrics`) from its recorded columns and law signals."""
+    ss = setup.ss_window
+    dt = setup.Ts
+    tr = setup.trajectory
+    move = (tr["move_start"], tr["move_start"] + tr["move_duration"])
+    if setup.robot == "2dof":
+        ref = np.column_stack([data["phi1_ref"], data["phi2_ref"]])
+        return metrics_2dof(data, ref=ref, targets=((0.0, 0.0), (tr["target1"], tr["target2"])), move=move,
+                            l=LINK_LENGTH, ss_window=ss, ramp=setup.ramp, dt=dt)
+    torque_ref = float(setup.law.get("torque_ref", 0.1))
+    return metrics_1dof(data, ref=data["theta_l_ref"], torque_ref=torque_ref, l=LINK_LENGTH, ss_window=ss,
+                        ramp=setup.ramp, dt=dt)
+
+
+def _versions(meta: dict[str, Any]) -> dict[str, Any]:
+    fmus = meta.get("fmus", {})
+    sums = sorted({f"{v.get('model_name')}:{str(v.get('sha256', ''))[:12]}" for v in fmus.values()})
+    return {"package_version": meta.get("package_version", "unknown"), "fmu_checksums": " ".join(sums),
+            "numpy_version": np.__version__}
+
+
+def _save_series(result: Any, port: RecordingLawPort, folder: Path, params: dict[str, Any]) -> None:
+    from cosim.recording import RunResult  # noqa: PLC0415
+
+    m = len(result.time)
+    data = np.column_stack([result.data, port.data[:m]]) if port.names else result.data
+    meta = dict(result.metadata)
+    meta["campaign_params"] = params
+    RunResult(result.time, list(result.columns) + [f"law.{n}" for n in port.names], data, meta,
+              result.complete).save(folder)
+
+
+def finite_or_none(x: Any) -> Any:
+    """NaN -> None (JSON)."""
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x

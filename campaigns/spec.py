@@ -1,0 +1,346 @@
+"""Campaign specifications: the TOML format (``docs/campaigns.md``), the Python API, the expansion.
+
+A campaign is a base scenario plus sweeps::
+
+    [campaign]
+    name = "offset-vs-noise"
+    seed = 7            # master seed: random / Latin-hypercube samples and the derived noise seeds
+    repeats = 3         # each point is run 3 times with derived noise seeds
+    retries = 1         # a run that crashes its worker is retried at most this many times
+
+    [base]              # parameters of every run (campaigns.parameters.PARAMETERS)
+    robot = "2dof"
+    controller = "foc"
+    duration = 8.0
+
+    [grid]              # full factorial over these lists
+    controller = ["foc", "pd65"]
+    offset = [0.0, 0.01, 0.02]
+
+    [sample]            # n points drawn in these ranges ("random" or "lhs"), crossed with the grid
+    method = "lhs"
+    n = 10
+    ranges = { noise_sigma = [0.0, 1e-3], m_t = [0.008, 0.012] }
+
+The runs are grid x sample x repeats. Unless a run sets ``seed`` itself, repeat ``r`` gets the noise
+seed `derive_seed` ``(master seed, r)`` -- the same for every point of a repeat (common random
+numbers: differences between points are not blurred by different noise realisations).
+Each run has an id: a hash of its parameters (`run_id`), the key of the results store.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import logging
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from campaigns.errors import CampaignSpecError
+from campaigns.parameters import LAW_PREFIX, PARAMETERS, build_setup, check_value, lookup, suggest
+
+logger = logging.getLogger(__name__)
+
+CAMPAIGN_KEYS = ("name", "description", "seed", "repeats", "retries", "record", "system_hook", "summary",
+                 "fmi")
+TOP_KEYS = ("campaign", "base", "grid", "sample", "reduced")
+SAMPLE_KEYS = ("method", "n", "ranges")
+SAMPLE_METHODS = ("random", "lhs")
+
+
+@dataclass(frozen=True)
+class Run:
+    """One run of a campaign.
+
+    Attributes
+    ----------
+    run_id : str
+        16 hex digits of the sha256 of the canonical parameter JSON.
+    index : int
+        Position in the campaign (0-based).
+    repeat : int
+        Repeat index.
+    params : dict
+        Every parameter of the run (base, grid, sample, seed).
+    """
+
+    run_id: str
+    index: int
+    repeat: int
+    params: dict[str, Any]
+
+
+@dataclass
+class CampaignSpec:
+    """A campaign: base scenario, sweeps and options (see the module docstring).
+
+    Parameters
+    ----------
+    name : str
+        Campaign name (results folder metadata, reports).
+    base : dict
+        Parameters of every run; must contain ``robot``.
+    grid : dict of str to list
+        Full-factorial sweep.
+    sample : dict
+        ``{"method": "random"|"lhs", "n": int, "ranges": {key: [lo, hi]}}`` or empty.
+    seed : int
+        Master seed.
+    repeats : int
+        Runs per point.
+    retries : int
+        Attempts after a crashed worker before the run is recorded as failed.
+    record : bool
+        Save each run's time series (``runs/<id>/``).
+    system_hook : str
+        Optional ``"module:function"`` called as ``function(system, params)`` on each run's
+        `cosim.system.System` before it is checked (add instruments, test FMUs ...).
+    summary : str
+        Name of the paper comparison written after the campaign (`campaigns.summaries`), or "".
+    fmi : int
+        FMI version of the built-in FMUs (2 or 3).
+    description : str
+    """
+
+    name: str
+    base: dict[str, Any]
+    grid: dict[str, list[Any]] = field(default_factory=dict)
+    sample: dict[str, Any] = field(default_factory=dict)
+    seed: int = 1
+    repeats: int = 1
+    retries: int = 1
+    record: bool = True
+    system_hook: str = ""
+    summary: str = ""
+    fmi: int = 2
+    description: str = ""
+
+    # -- construction ----------------------------------------------------------------------------
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], source: str = "campaign", reduced: bool = False) -> "CampaignSpec":
+        """Build and validate from the TOML structure (``[campaign]``, ``[base]``, ``[grid]``, ``[sample]``).
+
+        With ``reduced=True`` the ``[reduced]`` table's ``base``/``grid``/``sample``/``campaign``
+        entries replace those of the full campaign (the short form run in CI).
+        """
+        for key in data:
+            if key not in TOP_KEYS:
+                raise CampaignSpecError(f"{source}: unknown table [{key}]{suggest(key, TOP_KEYS)}; "
+                                        f"allowed: {', '.join(TOP_KEYS)}")
+        if reduced:
+            red = data.get("reduced", {})
+            for key in red:
+                if key not in ("campaign", "base", "grid", "sample"):
+                    raise CampaignSpecError(f"{source}: unknown table [reduced.{key}]; allowed: campaign, base, "
+                                            "grid, sample")
+            data = {k: dict(v) for k, v in data.items() if k != "reduced"}
+            for key, table in red.items():
+                if key == "sample":
+                    data["sample"] = dict(table)
+                else:
+                    data.setdefault(key, {}).update(table)
+        data = {k: v for k, v in data.items() if k != "reduced"}
+        head = dict(data.get("campaign", {}))
+        for key in head:
+            if key not in CAMPAIGN_KEYS:
+                raise CampaignSpecError(f"{source}: unknown key '{key}' in [campaign]{suggest(key, CAMPAIGN_KEYS)}; "
+                                        f"allowed: {', '.join(CAMPAIGN_KEYS)}")
+        if "name" not in head:
+            raise CampaignSpecError(f"{source}: [campaign] needs a 'name'")
+        spec = cls(name=str(head["name"]), base=dict(data.get("base", {})), grid=dict(data.get("grid", {})),
+                   sample=dict(data.get("sample", {})), seed=head.get("seed", 1), repeats=head.get("repeats", 1),
+                   retries=head.get("retries", 1), record=head.get("record", True),
+                   system_hook=head.get("system_hook", ""), summary=head.get("summary", ""),
+                   fmi=head.get("fmi", 2), description=head.get("description", ""))
+        spec.validate(source)
+        return spec
+
+    @classmethod
+    def load(cls, path: str | Path, reduced: bool = False) -> "CampaignSpec":
+        """Read a campaign TOML file (``reduced``: apply its ``[reduced]`` table)."""
+        path = Path(path)
+        try:
+            data = tomllib.loads(path.read_text())
+        except OSError as exc:
+            raise CampaignSpecError(f"cannot read campaign file {path}: {exc}") from exc
+        except tomllib.TOMLDecodeError as exc:
+            raise CampaignSpecError(f"{path}: invalid TOML ({exc})") from exc
+        return cls.from_dict(data, source=str(path), reduced=reduced)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The TOML structure (inverse of `from_dict`)."""
+        head = {"name": self.name, "description": self.description, "seed": self.seed, "repeats": self.repeats,
+                "retries": self.retries, "record": self.record, "system_hook": self.system_hook,
+                "summary": self.summary, "fmi": self.fmi}
+        out: dict[str, Any] = {"campaign": head, "base": dict(self.base)}
+        if self.grid:
+            out["grid"] = {k: list(v) for k, v in self.grid.items()}
+        if self.sample:
+            out["sample"] = dict(self.sample)
+        return out
+
+    # -- validation ------------------------------------------------------------------------------
+    def validate(self, source: str = "campaign") -> None:
+        """Check every key and value (before anything runs).
+
+        Raises
+        ------
+        CampaignSpecError
+            Naming the key, where it is, the allowed values and close matches for typos.
+        """
+        for key, value, kind in (("seed", self.seed, int), ("repeats", self.repeats, int),
+                                 ("retries", self.retries, int), ("fmi", self.fmi, int),
+                                 ("record", self.record, bool), ("system_hook", self.system_hook, str),
+                                 ("summary", self.summary, str)):
+            if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
+                raise CampaignSpecError(f"{source}: [campaign] {key} = {value!r} must be a {kind.__name__}")
+        if self.repeats < 1 or self.retries < 0 or self.seed < 0 or self.fmi not in (2, 3):
+            raise CampaignSpecError(f"{source}: [campaign] needs repeats >= 1, retries >= 0, seed >= 0 and "
+                                    f"fmi = 2 or 3 (got {self.repeats}, {self.retries}, {self.seed}, {self.fmi})")
+        if self.system_hook and ":" not in self.system_hook:
+            raise CampaignSpecError(f"{source}: system_hook {self.system_hook!r} must be 'module:function'")
+        robot = self.base.get("robot")
+        if robot is None and "robot" not in self.grid:
+            raise CampaignSpecError(f"{source}: [base] needs 'robot' (one of {', '.join(PARAMETERS['robot'].choices or ())})")
+        if "robot" in self.grid or "robot" in self.sample.get("ranges", {}):
+            raise CampaignSpecError(f"{source}: 'robot' cannot be swept; write one campaign per robot")
+        for key, value in self.base.items():
+            check_value(key, value, robot, f"{source} [base]")
+        for key, values in self.grid.items():
+            where = f"{source} [grid]"
+            lookup(key, robot, where)
+            if not isinstance(values, list) or not values:
+                raise CampaignSpecError(f"{where}: '{key}' must be a non-empty list of values, got {values!r}")
+            for v in values:
+                check_value(key, v, robot, where)
+            if len(set(map(repr, values))) != len(values):
+                raise CampaignSpecError(f"{where}: '{key}' lists a value twice: {values!r}")
+            if key in self.base:
+                raise CampaignSpecError(f"{where}: '{key}' is both in [base] and swept; remove it from [base]")
+        if self.sample:
+            self._validate_sample(source, robot)
+        runs = self.runs()
+        seen: set[tuple[str, Any]] = set()
+        for run in runs:           # full check of every run's parameter set (cheap, no FMU)
+            build_setup(run.params)
+            law = tuple(sorted((k, repr(v)) for k, v in run.params.items() if k.startswith(LAW_PREFIX)))
+            key = (run.params.get("controller", ""), law, run.params.get("Ts"), run.params.get("p"))
+            if key not in seen and len(seen) < 64:
+                seen.add(key)
+                _check_law(run.params, source)
+
+    def _validate_sample(self, source: str, robot: str | None) -> None:
+        where = f"{source} [sample]"
+        for key in self.sample:
+            if key not in SAMPLE_KEYS:
+                raise CampaignSpecError(f"{where}: unknown key '{key}'{suggest(key, SAMPLE_KEYS)}; allowed: "
+                                        f"{', '.join(SAMPLE_KEYS)}")
+        method = self.sample.get("method", "lhs")
+        if method not in SAMPLE_METHODS:
+            raise CampaignSpecError(f"{where}: method = {method!r}; use one of {', '.join(SAMPLE_METHODS)}")
+        n = self.sample.get("n")
+        if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+            raise CampaignSpecError(f"{where}: n = {n!r} must be an integer >= 1")
+        ranges = self.sample.get("ranges")
+        if not isinstance(ranges, dict) or not ranges:
+            raise CampaignSpecError(f"{where}: 'ranges' must map parameters to [low, high]")
+        for key, rng in ranges.items():
+            par = lookup(key, robot, where)
+            if par is None or par.kind not in ("float", "int"):
+                raise CampaignSpecError(f"{where}: '{key}' cannot be sampled (only numeric registry parameters)")
+            if not (isinstance(rng, list) and len(rng) == 2):
+                raise CampaignSpecError(f"{where}: range of '{key}' must be [low, high], got {rng!r}")
+            lo, hi = (par.check(v, where) for v in rng)
+            if not lo < hi:
+                raise CampaignSpecError(f"{where}: range of '{key}' needs low < high, got {rng!r}")
+            if key in self.base or key in self.grid:
+                raise CampaignSpecError(f"{where}: '{key}' is also in [base] or [grid]; keep it in one place")
+
+    # -- expansion -------------------------------------------------------------------------------
+    def sample_points(self) -> list[dict[str, Any]]:
+        """The random / Latin-hypercube points (``[{}]`` without a sample), from the master seed."""
+        if not self.sample:
+            return [{}]
+        ranges = self.sample["ranges"]
+        keys = list(ranges)
+        n = int(self.sample["n"])
+        rng = np.random.default_rng(self.seed)
+        if self.sample.get("method", "lhs") == "lhs":
+            u = np.empty((n, len(keys)))
+            for j in range(len(keys)):
+                u[:, j] = (rng.permutation(n) + rng.random(n)) / n
+        else:
+            u = rng.random((n, len(keys)))
+        points = []
+        for i in range(n):
+            pt: dict[str, Any] = {}
+            for j, key in enumerate(keys):
+                lo, hi = (float(v) for v in ranges[key])
+                value = lo + (hi - lo) * float(u[i, j])
+                if PARAMETERS[key].kind == "int":
+                    value = int(min(hi, np.floor(value)))
+                pt[key] = value
+            points.append(pt)
+        return points
+
+    def runs(self) -> list[Run]:
+        """Every run of the campaign, in a stable order (grid x sample x repeats)."""
+        keys = list(self.grid)
+        combos = list(itertools.product(*(self.grid[k] for k in keys))) if keys else [()]
+        samples = self.sample_points()
+        out: list[Run] = []
+        ids: set[str] = set()
+        for combo in combos:
+            for pt in samples:
+                for r in range(self.repeats):
+                    params = dict(self.base)
+                    params.update(zip(keys, combo))
+                    params.update(pt)
+                    if "seed" not in params:
+                        params["seed"] = derive_seed(self.seed, r)
+                    rid = run_id(params, r)
+                    if rid in ids:
+                        raise CampaignSpecError(
+                            f"campaign '{self.name}': two runs have identical parameters {params}; with "
+                            "repeats > 1 do not fix 'seed' in [base]")
+                    ids.add(rid)
+                    out.append(Run(rid, len(out), r, params))
+        return out
+
+
+def derive_seed(master: int, repeat: int) -> int:
+    """Noise seed of repeat ``repeat``: the first 31 bits of sha256(``"master:repeat"``), >= 1."""
+    h = hashlib.sha256(f"{master}:{repeat}".encode()).digest()
+    return int.from_bytes(h[:4], "big") % (2**31 - 2) + 1
+
+
+def canonical_json(obj: Any) -> str:
+    """Sorted, compact JSON with floats as ``repr`` (bit-exact identity of parameter sets)."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=str)
+
+
+def run_id(params: dict[str, Any], repeat: int) -> str:
+    """16 hex digits identifying a parameter set (and repeat index)."""
+    text = canonical_json({"params": params, "repeat": repeat})
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _check_law(params: dict[str, Any], source: str) -> None:
+    """Build the law once to check ``law.*`` overrides and design feasibility before any run."""
+    from campaigns.run_one import make_run_law  # noqa: PLC0415 (imports controller)
+
+    try:
+        make_run_law(build_setup(params))
+    except CampaignSpecError:
+        raise
+    except Exception as exc:
+        laws = {k: v for k, v in params.items() if k.startswith(LAW_PREFIX)}
+        raise CampaignSpecError(
+            f"{source}: controller '{params.get('controller')}' with {laws or 'default parameters'}"
+            f"{', p = ' + str(params['p']) if 'p' in params else ''} cannot be built: {exc}"
+        ) from exc

@@ -1,0 +1,80 @@
+"""Wall-clock pacing of a real-time loop: sleep to the deadline, spin the last ~200 us.
+
+``time.sleep`` on this kind of host wakes 0.1 ms late at the median and up to ~1 ms at p99;
+sleeping until ``spin`` before the deadline and busy-waiting the rest puts the median wake-up within
+a microsecond of the deadline at the cost of ~10 % of one core at 1 kHz. (Never spin like this under
+SCHED_FIFO: RT throttling would stall the whole process.)
+"""
+
+from __future__ import annotations
+
+import contextlib
+import gc
+import time
+from collections.abc import Iterator
+
+import numpy as np
+
+
+class DeadlineClock:
+    """Periodic deadlines ``t0 + k * period`` on `time.perf_counter`.
+
+    Parameters
+    ----------
+    period : float
+        Period [s].
+    spin : float
+        Busy-wait this long before each deadline [s] (0: sleep only).
+    """
+
+    def __init__(self, period: float, spin: float = 200e-6) -> None:
+        if period <= 0:
+            raise ValueError(f"period = {period!r} s: it must be > 0")
+        self.period = float(period)
+        self.spin = float(spin)
+        self.t0 = time.perf_counter()
+
+    def start(self, t0: float | None = None) -> None:
+        """Set deadline 0 to ``t0`` (default: now)."""
+        self.t0 = time.perf_counter() if t0 is None else float(t0)
+
+    def deadline(self, k: int) -> float:
+        """Deadline of period ``k`` [perf_counter seconds]."""
+        return self.t0 + k * self.period
+
+    def wait_until(self, deadline: float) -> float:
+        """Sleep, then spin, until ``deadline``; returns the lateness [s] (>= 0)."""
+        remaining = deadline - time.perf_counter()
+        if remaining > self.spin:
+            time.sleep(remaining - self.spin)
+        now = time.perf_counter()
+        while now < deadline:
+            now = time.perf_counter()
+        return now - deadline
+
+
+def latency_stats(samples_s: np.ndarray | list[float]) -> dict[str, float | int]:
+    """``{n, p50_ms, p99_ms, max_ms}`` of latencies given in seconds (NaN entries ignored)."""
+    x = np.asarray(samples_s, dtype=float)
+    x = x[np.isfinite(x)]
+    if not len(x):
+        return {"n": 0, "p50_ms": float("nan"), "p99_ms": float("nan"), "max_ms": float("nan")}
+    return {"n": int(len(x)), "p50_ms": float(np.percentile(x, 50) * 1e3),
+            "p99_ms": float(np.percentile(x, 99) * 1e3), "max_ms": float(np.max(x) * 1e3)}
+
+
+@contextlib.contextmanager
+def gc_paused(enabled: bool = True) -> Iterator[None]:
+    """Freeze the objects built so far and pause the cyclic garbage collector (its pauses are
+    milliseconds on a loaded host); reference counting still frees everything acyclic."""
+    if not enabled or not gc.isenabled():
+        yield
+        return
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    try:
+        yield
+    finally:
+        gc.enable()
+        gc.unfreeze()

@@ -1,0 +1,121 @@
+"""Controller and virtual rig as real processes on a python-can-remote bus (127.0.0.1).
+
+Run these alone with ``pytest tests/hil/test_can_link.py``; each test starts its own bus server.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from conftest import finish, kill
+from quantizing_port import ANGLE_LSB, QuantizingLawPort
+from cosim.builtin import builtin_system
+from cosim.master import Master
+from cosim.port import LawPort
+from cosim.recording import load_run
+from controller.registry import make_law
+
+
+def test_rig_over_can_lockstep_matches_in_process(session) -> None:
+    ctrl = session.controller("foc")
+    rig = session.rig("lockstep", 1.0)
+    rig_status, rig_report, rig_err = finish(rig)
+    ctrl_status, ctrl_report, ctrl_err = finish(ctrl)
+    assert rig_status == 0, rig_err
+    assert ctrl_status == 0, ctrl_err
+    assert rig_report["ok"] and ctrl_report["ok"] and ctrl_report["steps"] == 501
+    assert rig_report["rejected_total"] == 0 and ctrl_report["rejected_total"] == 0
+    over_can = load_run(session.tmp / "rig")
+    with Master(builtin_system("flexlink2dof")) as m:
+        plain = m.run(LawPort(make_law("foc")), duration=1.0)
+        quantized = m.run(QuantizingLawPort(make_law("foc")), duration=1.0)
+    # exactly the in-process run with the CAN scaling applied to sensors and commands ...
+    assert over_can.columns == quantized.columns
+    assert np.array_equal(over_can.data, quantized.data)
+    # ... which stays within a few encoder counts of the unquantised run
+    for c in ("plant.theta1", "plant.theta2", "plant.phi1", "plant.phi2"):
+        assert np.max(np.abs(over_can[c] - plain[c])) < 10 * ANGLE_LSB, c
+    assert np.max(np.abs(plain["port.q2"])) > 0.1  # the run moved the robot
+
+
+# On this shared 2-core host, stalls of the bus server or of a process longer than 3 periods happen
+# every few seconds of a 500 Hz session; the safety reactions under test must then trip too. The
+# fault-injection tests therefore inject their fault early (step 100) and, when the session tripped
+# on its own before the fault was injected -- a distinct outcome, the peer still alive -- start a
+# fresh session (at most 3 attempts). What is asserted after the fault is never relaxed.
+ATTEMPTS = 3
+
+
+def test_killed_controller_rig_applies_zero_volts_within_3_periods(session) -> None:
+    for _ in range(ATTEMPTS):
+        ctrl = session.controller("foc")
+        rig = session.rig("realtime", 1.5)
+        try:
+            session.wait_for_step(100)
+        except AssertionError:
+            session.close()
+            continue
+        if ctrl.poll() is not None:  # tripped before the kill
+            session.close()
+            continue
+        kill(ctrl)
+        status, report, err = finish(rig)
+        if report is not None and report["last_command_step"] is not None and report["last_command_step"] < 100:
+            session.close()
+            continue
+        break
+    else:
+        pytest.fail(f"{ATTEMPTS} sessions tripped before the fault was injected (host too loaded)")
+    assert status == 1, err
+    assert report["code"] == "COMMAND_TIMEOUT" and "0 V applied" in report["reason"]
+    assert report["command_timeout_periods"] == 3
+    stop, last = report["safe_stop_step"], report["last_command_step"]
+    assert 1 <= stop - last <= 3
+    run = load_run(session.tmp / "rig")
+    k = np.rint(run.time / 0.002).astype(int)
+    assert np.all(run["port.q1"][k >= stop] == 0.0) and np.all(run["port.q2"][k >= stop] == 0.0)
+    assert np.any(run["port.q2"][k <= last] != 0.0)
+
+
+def test_killed_rig_controller_stops_with_clear_message(session) -> None:
+    for _ in range(ATTEMPTS):
+        ctrl = session.controller("foc")
+        rig = session.rig("realtime", 3.0)
+        try:
+            session.wait_for_step(100)
+        except AssertionError:
+            session.close()
+            continue
+        if ctrl.poll() is not None or rig.poll() is not None:
+            session.close()
+            continue
+        t_kill = kill(rig)
+        status, report, err = finish(ctrl, timeout=10)
+        if report is not None and report["code"] == "PEER_FAULT":  # the rig tripped before dying
+            session.close()
+            continue
+        break
+    else:
+        pytest.fail(f"{ATTEMPTS} sessions tripped before the fault was injected (host too loaded)")
+    assert time.monotonic() - t_kill < 5.0
+    assert status == 1
+    assert report["code"] == "SENSOR_TIMEOUT", report
+    assert report["sensor_timeout_s"] == pytest.approx(0.006)
+    assert "no SYNC from the rig" in report["reason"] and "rig stopped or died" in report["reason"]
+    assert "safe stop" in err
+
+
+def test_stopped_bus_server_reported_by_both_sides(session, server) -> None:
+    ctrl = session.controller("foc", "--sensor-timeout", "5")
+    rig = session.rig("realtime", 8.0, "rig", "flexlink2dof", "--command-timeout", "5")
+    session.wait_for_step(200)
+    server.stop()
+    t_stop = time.monotonic()
+    rig_status, _, rig_err = finish(rig, timeout=15)
+    ctrl_status, ctrl_report, ctrl_err = finish(ctrl, timeout=15)
+    assert time.monotonic() - t_stop < 10.0
+    assert rig_status == 1 and "CAN bus" in rig_err and "lost" in rig_err
+    assert ctrl_status == 1 and "bus lost" in ctrl_report["reason"]

@@ -1,0 +1,89 @@
+"""Lock-step link: the controller in its own process gives BIT-identical results; death detected."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cosim.builtin import builtin_system
+from cosim.master import Master
+from cosim.port import LawPort
+from controller.registry import make_law
+from hil.errors import LinkError, LinkTimeout, PeerLost
+from hil.lockstep import LockstepPort
+
+
+@pytest.fixture
+def sock(tmp_path: Path) -> Path:
+    # AF_UNIX paths are limited to ~107 bytes: keep it short
+    d = Path("/tmp") / f"flx-{os.getpid()}-{time.monotonic_ns() % 10**9}"
+    d.mkdir()
+    yield d / "c.sock"
+    for p in d.iterdir():
+        p.unlink()
+    d.rmdir()
+
+
+@pytest.mark.parametrize("system,law,params,duration", [
+    ("flexlink2dof", "foc", {}, 1.0),
+    ("flexlink1dof", "dalpha", {"memory": 200}, 1.0),
+])
+def test_lockstep_bit_identical_to_in_process(sock: Path, system: str, law: str, params: dict,
+                                              duration: float) -> None:
+    with Master(builtin_system(system)) as m:
+        ref = m.run(LawPort(make_law(law, **params)), duration=duration)
+        with LockstepPort(sock, controller=law, params=params) as port:
+            got = m.run(port, duration=duration)
+            again = m.run(port, duration=duration)  # reset over the link: a rerun is identical too
+    assert got.columns == ref.columns
+    assert np.array_equal(got.data, ref.data), "lock-step link changed the results"
+    assert np.array_equal(again.data, ref.data)
+    assert np.any(ref["port." + ("q1" if system == "flexlink2dof" else "q")] != 0.0)
+
+
+def test_killed_controller_detected_within_timeout(sock: Path) -> None:
+    with Master(builtin_system("flexlink2dof")) as m:
+        port = LockstepPort(sock, controller="pd65", timeout=2.0)
+        calls = {"n": 0}
+        exchange = port.exchange
+
+        def killing_exchange(t, measured, out):
+            calls["n"] += 1
+            if calls["n"] == 50:
+                os.kill(port.process.pid, signal.SIGKILL)
+            exchange(t, measured, out)
+
+        port.exchange = killing_exchange  # type: ignore[method-assign]
+        t0 = time.monotonic()
+        with pytest.raises(PeerLost, match=r"controller process .*exited with status -9"):
+            m.run(port, duration=1.0)
+        assert time.monotonic() - t0 < 2.0 + 5.0
+        port.close()
+
+
+def test_hung_controller_times_out(sock: Path) -> None:
+    port = LockstepPort(sock, controller="pd65", timeout=0.5)
+    try:
+        os.kill(port.process.pid, signal.SIGSTOP)
+        t0 = time.monotonic()
+        with pytest.raises(LinkTimeout, match="did not answer within 0.5 s"):
+            port.exchange(0.0, np.zeros(4), np.zeros(2))
+        assert time.monotonic() - t0 < 1.5
+    finally:
+        os.kill(port.process.pid, signal.SIGKILL)
+        port.close()
+
+
+def test_no_controller_listening(sock: Path) -> None:
+    with pytest.raises(LinkTimeout, match="no controller listening"):
+        LockstepPort(sock, startup_timeout=0.2)
+
+
+def test_bad_controller_name_reported(sock: Path) -> None:
+    with pytest.raises(LinkError, match="exited with status 1"):
+        LockstepPort(sock, controller="no-such-law", startup_timeout=20.0)
