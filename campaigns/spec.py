@@ -22,7 +22,7 @@ A campaign is a base scenario plus sweeps::
     n = 10
     ranges = { noise_sigma = [0.0, 1e-3], m_t = [0.008, 0.012] }
 
-The runs are grid x sample x repeats. Unless a run sets ``seed`` itself, repeat ``r`` gets the noise
+The runs are grid x sample x repeats; swept values replace those of ``[base]``. Unless a run sets ``seed`` itself, repeat ``r`` gets the noise
 seed `derive_seed` ``(master seed, r)`` -- the same for every point of a repeat (common random
 numbers: differences between points are not blurred by different noise realisations).
 Each run has an id: a hash of its parameters (`run_id`), the key of the results store.
@@ -220,8 +220,6 @@ class CampaignSpec:
                 check_value(key, v, robot, where)
             if len(set(map(repr, values))) != len(values):
                 raise CampaignSpecError(f"{where}: '{key}' lists a value twice: {values!r}")
-            if key in self.base:
-                raise CampaignSpecError(f"{where}: '{key}' is both in [base] and swept; remove it from [base]")
         if self.sample:
             self._validate_sample(source, robot)
         runs = self.runs()
@@ -258,8 +256,8 @@ class CampaignSpec:
             lo, hi = (par.check(v, where) for v in rng)
             if not lo < hi:
                 raise CampaignSpecError(f"{where}: range of '{key}' needs low < high, got {rng!r}")
-            if key in self.base or key in self.grid:
-                raise CampaignSpecError(f"{where}: '{key}' is also in [base] or [grid]; keep it in one place")
+            if key in self.grid:
+                raise CampaignSpecError(f"{where}: '{key}' is also swept in [grid]; sweep it in one place")
 
     # -- expansion -------------------------------------------------------------------------------
     def sample_points(self) -> list[dict[str, Any]]:

@@ -102,6 +102,11 @@ class ResultsStore:
         if not self.rows_path.exists():
             with open(self.rows_path, "a"):
                 pass
+        for stale in self.folder.glob("runs/*/.*.tmp"):   # temp files of a killed run: never read
+            try:
+                stale.unlink()
+            except OSError:
+                pass
 
     # -- reading ---------------------------------------------------------------------------------
     def lines(self) -> list[dict[str, Any]]:

@@ -43,6 +43,25 @@ typedef struct FlxOdeProblem {
     long max_steps;     /* accepted + rejected steps allowed in one call */
 } FlxOdeProblem;
 
+/* A problem with the defaults both plants use: event times to 1e-12 s, at most 200000 steps
+ * per call (a bound on the work of one communication step, not an accuracy setting). */
+static inline FlxOdeProblem flx_ode_problem(int n, int n_events, FlxOdeRhs f, FlxOdeEvents g,
+                                            void *ctx, double rtol, const double *atol,
+                                            double h_max) {
+    FlxOdeProblem p;
+    p.n = n;
+    p.n_events = n_events;
+    p.f = f;
+    p.g = g;
+    p.ctx = ctx;
+    p.rtol = rtol;
+    p.atol = atol;
+    p.h_max = h_max;
+    p.t_tol = 1e-12;
+    p.max_steps = 200000;
+    return p;
+}
+
 typedef enum FlxOdeResult {
     FLX_ODE_DONE = 0,           /* reached t_end */
     FLX_ODE_EVENT = 1,          /* stopped at an event (see *which) */

@@ -325,20 +325,11 @@ ModelStatus model_do_step(ModelInstance *inst, double h) {
     const double t_end = d->time + h;
     double t = d->time;
     Plant p;
-    FlxOdeProblem prob;
     FlxOdeStats stats = {0, 0, 0, 0};
     settle_modes_at_rest(inst, d);
     load_plant(d, &p);
-    prob.n = Y_N;
-    prob.n_events = N_EVENTS;
-    prob.f = rhs;
-    prob.g = events;
-    prob.ctx = &p;
-    prob.rtol = d->f64[F_rtol];
-    prob.atol = s->atol;
-    prob.h_max = d->f64[F_max_substep];
-    prob.t_tol = 1e-12;
-    prob.max_steps = 200000;
+    const FlxOdeProblem prob = flx_ode_problem(Y_N, N_EVENTS, rhs, events, &p, d->f64[F_rtol],
+                                               s->atol, d->f64[F_max_substep]);
     int n_events = 0;
     ModelStatus status = MODEL_OK;
     for (;;) {
