@@ -25,7 +25,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                                    "(finished runs are skipped).")
     r.add_argument("campaign", metavar="FILE|NAME", help="campaign TOML file or built-in name (see 'list')")
     r.add_argument("--out", type=Path, required=True, help="results folder (created; reused to resume)")
-    r.add_argument("--workers", type=int, help="local worker processes (default: all cores)")
+    r.add_argument("--workers", type=int, help="local worker processes (default: all cores; 0: in this process)")
     r.add_argument("--scheduler", metavar="URL", help="Dask scheduler tcp://HOST:PORT instead of the local pool")
     r.add_argument("--reduced", action="store_true", help="the campaign's short [reduced] form (CI)")
     r.add_argument("--json", action="store_true", help="print a JSON summary on stdout")

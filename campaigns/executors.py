@@ -4,7 +4,7 @@ Both call `campaigns.run_one.execute_run` in worker processes that keep their FM
 runs, and report each finished row through ``on_row(row)``.
 
 Local pool (`LocalPoolExecutor`)
-    ``concurrent.futures.ProcessPoolExecutor`` (spawned workers) with at most one task in flight
+    ``concurrent.futures.ProcessPoolExecutor`` (forked workers on POSIX) with at most one task in flight
     per worker. A run that kills its worker (segfault, abort in an FMU) breaks the whole pool
     (``BrokenProcessPool``) without telling which task did it, so the supervisor rebuilds the pool
     and re-runs the tasks that were in flight *one at a time* in a fresh single-worker pool: the
@@ -14,7 +14,8 @@ Local pool (`LocalPoolExecutor`)
 Dask (`DaskExecutor`)
     ``distributed.Client(URL)``; one task per run. A run that kills its worker ends as
     ``KilledWorker`` (after the scheduler's own ``allowed-failures`` attempts); it is resubmitted at
-    most ``retries`` times and then recorded as failed.
+    most ``retries`` times and then recorded as failed. At most one task per worker thread is in
+    flight, so that a dying worker takes only its own task with it.
 """
 
 from __future__ import annotations
@@ -56,6 +57,24 @@ def _crashed_row(task: dict[str, Any], error: str, attempts: int, executor: str)
     return row
 
 
+class InlineExecutor:
+    """Run the tasks one after the other in the calling process (``--workers 0``).
+
+    No crash isolation (a segfaulting FMU takes the campaign down; rerunning resumes it); useful
+    for debugging, profiling and short campaigns where a pool's start-up dominates.
+    """
+
+    name = "inline"
+
+    def run(self, tasks: list[dict[str, Any]], on_row: RowCallback) -> None:
+        """Run every task in order."""
+        for task in tasks:
+            row = _call(task)
+            row.setdefault("attempts", 1)
+            row["executor"] = self.name
+            on_row(row)
+
+
 class LocalPoolExecutor:
     """Supervised local process pool (see the module docstring).
 
@@ -65,14 +84,19 @@ class LocalPoolExecutor:
         Worker processes (default: all cores).
     retries : int
         Re-runs of a task that crashed its worker before it is recorded as failed.
+    start_method : str, optional
+        ``"fork"`` (default where available: workers start at once with the parent's imports;
+        the parent never loads FMUs) or ``"spawn"``.
     """
 
     name = "local"
 
-    def __init__(self, workers: int | None = None, retries: int = 1) -> None:
+    def __init__(self, workers: int | None = None, retries: int = 1, start_method: str | None = None) -> None:
         self.workers = max(1, int(workers or os.cpu_count() or 1))
         self.retries = int(retries)
-        self._ctx = multiprocessing.get_context("spawn")
+        if start_method is None:
+            start_method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+        self._ctx = multiprocessing.get_context(start_method)
 
     def _pool(self, n: int) -> ProcessPoolExecutor:
         return ProcessPoolExecutor(max_workers=n, mp_context=self._ctx, initializer=_worker_init,
@@ -172,9 +196,16 @@ class DaskExecutor:
                 by_key[fut.key] = task
                 return fut
 
-            ac = as_completed([submit(t) for t in tasks])
+            # no more tasks in flight than worker threads: a task that kills its worker then takes
+            # only itself down (tasks queued on a dying worker count as suspects to the scheduler)
+            threads = sum(w.get("nthreads", 1) for w in client.scheduler_info().get("workers", {}).values())
+            limit = max(1, threads)
+            queue = list(reversed(tasks))
+            ac = as_completed([submit(queue.pop()) for _ in range(min(limit, len(queue)))])
             for fut in ac:
                 task = by_key.pop(fut.key)
+                if queue:
+                    ac.add(submit(queue.pop()))
                 try:
                     row = fut.result()
                 except KilledWorker as exc:

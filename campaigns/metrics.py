@@ -193,8 +193,11 @@ def metrics_2dof(data: dict[str, np.ndarray], *, ref: np.ndarray, targets: tuple
     out["ss_tip_error_mm"] = 1000.0 * steady_state_error(t, dist, ss_window)
     emax = np.max(np.abs(e), axis=1)
     out["ramp_error_rad"] = max_abs_between(t, emax, *ramp) if ramp else math.nan
-    out["pre_ramp_error_rad"] = (mean_abs_between(t, emax, ramp[0] - RAMP_WINDOW, ramp[0]) if ramp else math.nan)
-    out["ramp_end_error_rad"] = (mean_abs_between(t, emax, ramp[1] - RAMP_WINDOW, ramp[1]) if ramp else math.nan)
+    for name, sig in (("", emax), ("_phi1", e[:, 0]), ("_phi2", e[:, 1])):
+        out[f"pre_ramp_error{name}_rad"] = (mean_abs_between(t, sig, ramp[0] - RAMP_WINDOW, ramp[0]) if ramp
+                                            else math.nan)
+        out[f"ramp_end_error{name}_rad"] = (mean_abs_between(t, sig, ramp[1] - RAMP_WINDOW, ramp[1]) if ramp
+                                            else math.nan)
     out["iae"] = iae(t, e[:, 0]) + iae(t, e[:, 1])
     os_st = [_move_metrics(t, phi[:, i], e[:, i], targets[0][i], targets[1][i], move) for i in range(2)]
     shoots = [x[0] for x in os_st if not math.isnan(x[0])]

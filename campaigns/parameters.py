@@ -122,7 +122,7 @@ class Parameter:
         if self.kind == "path":
             return "a path to an existing CSV file with header 'time,value'"
         unit = f" {self.unit}" if self.unit else ""
-        return f"a {'integer' if self.kind == 'int' else 'number'} in [{self.lo:g}, {self.hi:g}]{unit}"
+        return f"{'an integer' if self.kind == 'int' else 'a number'} in [{self.lo:g}, {self.hi:g}]{unit}"
 
     def check(self, value: Any, where: str = "") -> Any:
         """Return ``value`` coerced, or raise `CampaignSpecError` naming the key and the range."""

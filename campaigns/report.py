@@ -30,8 +30,10 @@ from campaigns.store import ResultsStore
 logger = logging.getLogger(__name__)
 
 MAX_RESPONSES = 8
-METRICS_2DOF = ("ss_tip_error_rad", "ramp_end_error_rad", "iae", "overshoot_percent", "residual_vibration_rad",
+METRICS_2DOF = ("ss_tip_error_rad", "ramp_end_error_phi1_rad", "iae", "overshoot_percent", "residual_vibration_rad",
                 "hf_u_hat1", "rms_q1_V")
+#: Preferred axes of the robustness maps (the first two swept ones are used).
+MAP_AXES = ("p.offset", "p.ramp_slope", "p.noise_sigma", "p.m_t", "p.kappa", "p.p", "p.env_K", "p.env_v")
 METRICS_1DOF = ("ss_force_error_Nm", "contact_detection_delay_s", "iae", "force_overshoot_percent", "rms_q_V")
 
 
@@ -134,6 +136,7 @@ def _maps(rows: list[dict[str, Any]], out: Path, metric: str) -> list[tuple[str,
     swept = [k for k in swept_parameters(rows) if all(not math.isnan(_num(r.get(k))) for r in rows)]
     if len(swept) < 2:
         return []
+    swept.sort(key=lambda k: MAP_AXES.index(k) if k in MAP_AXES else len(MAP_AXES))
     px, py = swept[0], swept[1]
     by_ctrl: dict[str, list[dict[str, Any]]] = defaultdict(list)
     for r in rows:
@@ -156,6 +159,11 @@ def _maps(rows: list[dict[str, Any]], out: Path, metric: str) -> list[tuple[str,
             good = [v for v in vals if not math.isnan(v)]
             grid[i, j] = np.mean(good) if good else np.nan
         im = ax.imshow(grid, origin="lower", aspect="auto", vmin=0.0, vmax=vmax, cmap="viridis")
+        if grid.size <= 64:
+            for (i, j), v in np.ndenumerate(grid):
+                if not np.isnan(v):
+                    ax.text(j, i, f"{v:.2g}", ha="center", va="center", fontsize=6,
+                            color="w" if v < 0.5 * vmax else "k")
         ax.set_xticks(range(len(xs)), [f"{x:g}" for x in xs], fontsize=7)
         ax.set_yticks(range(len(ys)), [f"{y:g}" for y in ys], fontsize=7)
         ax.set_xlabel(px[2:])

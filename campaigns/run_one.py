@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import importlib
 import logging
-import math
 import os
 import time
 import traceback
@@ -37,6 +36,8 @@ RECORDED = {"2dof": ("plant.phi1", "plant.phi2", "amp1.saturated", "amp2.saturat
 #: Link length of the built-in plants [m] (FMU defaults; both papers: 0.505 m).
 LINK_LENGTH = 0.505
 
+#: Masters (loaded FMU sets) kept per worker process.
+MAX_CACHED_MASTERS = 8
 _MASTERS: dict[tuple, Any] = {}
 
 
@@ -90,6 +91,8 @@ def _master_for(system: Any, key: tuple) -> Any:
 
     master = _MASTERS.get(key)
     if master is None:
+        while len(_MASTERS) >= MAX_CACHED_MASTERS:      # e.g. a Ts sweep: free the oldest shape
+            _MASTERS.pop(next(iter(_MASTERS))).close()
         master = Master(system)
         _MASTERS[key] = master
         return master
@@ -258,10 +261,3 @@ def _save_series(result: Any, port: RecordingLawPort, folder: Path, params: dict
     meta["campaign_params"] = params
     RunResult(result.time, list(result.columns) + [f"law.{n}" for n in port.names], data, meta,
               result.complete).save(folder)
-
-
-def finite_or_none(x: Any) -> Any:
-    """NaN -> None (JSON)."""
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x

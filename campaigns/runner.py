@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from campaigns.executors import DaskExecutor, LocalPoolExecutor
+from campaigns.executors import DaskExecutor, InlineExecutor, LocalPoolExecutor
 from campaigns.spec import CampaignSpec
 from campaigns.store import ResultsStore
 
@@ -54,9 +54,11 @@ class CampaignResult:
 
 
 def make_executor(workers: int | None = None, scheduler: str | None = None, retries: int = 1) -> Any:
-    """`DaskExecutor` for a scheduler URL, else `LocalPoolExecutor`."""
+    """`DaskExecutor` for a scheduler URL, `InlineExecutor` for ``workers == 0``, else `LocalPoolExecutor`."""
     if scheduler:
         return DaskExecutor(scheduler, retries=retries)
+    if workers == 0:
+        return InlineExecutor()
     return LocalPoolExecutor(workers, retries=retries)
 
 
@@ -78,7 +80,7 @@ def run_campaign(spec: CampaignSpec, out_dir: str | Path, *, workers: int | None
     out_dir : path
         Results folder (`campaigns.store`); rerunning into the same folder resumes.
     workers : int, optional
-        Local worker processes (default: all cores).
+        Local worker processes (default: all cores; 0: run in this process, no crash isolation).
     scheduler : str, optional
         ``tcp://HOST:PORT`` of a Dask scheduler instead of the local pool.
     progress : callable, optional

@@ -249,11 +249,16 @@ class CampaignSpec:
             raise CampaignSpecError(f"{where}: 'ranges' must map parameters to [low, high]")
         for key, rng in ranges.items():
             par = lookup(key, robot, where)
-            if par is None or par.kind not in ("float", "int"):
-                raise CampaignSpecError(f"{where}: '{key}' cannot be sampled (only numeric registry parameters)")
+            if par is not None and par.kind not in ("float", "int"):
+                raise CampaignSpecError(f"{where}: '{key}' cannot be sampled (only numeric parameters)")
             if not (isinstance(rng, list) and len(rng) == 2):
                 raise CampaignSpecError(f"{where}: range of '{key}' must be [low, high], got {rng!r}")
-            lo, hi = (par.check(v, where) for v in rng)
+            if par is None:                       # law.* override: numbers, checked by make_law
+                if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in rng):
+                    raise CampaignSpecError(f"{where}: range of '{key}' must be two numbers, got {rng!r}")
+                lo, hi = float(rng[0]), float(rng[1])
+            else:
+                lo, hi = (par.check(v, where) for v in rng)
             if not lo < hi:
                 raise CampaignSpecError(f"{where}: range of '{key}' needs low < high, got {rng!r}")
             if key in self.grid:
@@ -280,7 +285,7 @@ class CampaignSpec:
             for j, key in enumerate(keys):
                 lo, hi = (float(v) for v in ranges[key])
                 value = lo + (hi - lo) * float(u[i, j])
-                if PARAMETERS[key].kind == "int":
+                if key in PARAMETERS and PARAMETERS[key].kind == "int":
                     value = int(min(hi, np.floor(value)))
                 pt[key] = value
             points.append(pt)

@@ -26,7 +26,7 @@ class Statement:
     claim: str
     measured: str
     paper: str
-    holds: bool
+    holds: bool | None   # None: information only (no claim to check)
 
 
 def _by(rows: list[dict[str, Any]], key: str = "p.controller") -> dict[Any, dict[str, Any]]:
@@ -69,6 +69,13 @@ def paper1_fig7(rows: list[dict[str, Any]]) -> list[Statement]:
     out.append(Statement("FOC (56) is slightly more damped than (59) (smaller overshoot)",
                          f"overshoot foc {os_['foc']:.3g} %, ioc59 {os_['ioc59']:.3g} %",
                          "Fig. 7: (56) slightly more damped than (59)", _lt(os_["foc"], os_["ioc59"])))
+    st = {n: _get(r.get(n), "settling_time_s") for n in names}
+    fastest = {n for _, n in sorted((v, n) for n, v in st.items() if not math.isnan(v))[:2]}
+    out.append(Statement("the better-damped (56) and (59) (phase margin 70 deg vs 53 and 31 deg) settle fastest "
+                         "(2 % band after the move)",
+                         "settling time: " + ", ".join(f"{n} {v:.3g} s" for n, v in st.items()),
+                         "Fig. 7 / Sec. VI-C: (56) and (59) meet phi_m = 70 deg, (57) and (58) do not",
+                         fastest == {"foc", "ioc59"}))
     return out
 
 
@@ -76,17 +83,18 @@ def paper1_fig10(rows: list[dict[str, Any]]) -> list[Statement]:
     """Fig. 10: Fig. 9 disturbance, FOC (56)/(67) vs (59)."""
     r = _by(rows)
     foc, c59 = r.get("foc"), r.get("ioc59")
-    pre = (_get(foc, "pre_ramp_error_rad"), _get(c59, "pre_ramp_error_rad"))
-    end = (_get(foc, "ramp_end_error_rad"), _get(c59, "ramp_end_error_rad"))
+    # the disturbed (azimuth) axis, as Fig. 10 shows phi1
+    pre = (_get(foc, "pre_ramp_error_phi1_rad"), _get(c59, "pre_ramp_error_phi1_rad"))
+    end = (_get(foc, "ramp_end_error_phi1_rad"), _get(c59, "ramp_end_error_phi1_rad"))
     hf = (_get(foc, "hf_u_hat1"), _get(c59, "hf_u_hat1"))
     sat = (_get(foc, "saturation_fraction"), _get(c59, "saturation_fraction"))
     return [
-        Statement("both remove the tip error of the constant offset (|e| just before the ramp < 1e-3 rad)",
+        Statement("both remove the tip error of the constant offset (|e1| just before the ramp < 1e-3 rad)",
                   f"foc {pre[0]:.2e} rad, (59) {pre[1]:.2e} rad",
                   "Fig. 10: both controllers efficiently remove the error caused by the constant offset",
                   max(pre) < 1e-3 if not any(map(math.isnan, pre)) else False),
         Statement("FOC removes the error of the linearly growing offset, (59) keeps a steady error "
-                  "(|e| at the end of the ramp: (59) > 2x FOC)",
+                  "(|e1| at the end of the ramp: (59) > 2x FOC)",
                   f"foc {end[0]:.2e} rad, (59) {end[1]:.2e} rad",
                   "Fig. 10: FOC (56) removes the ramp error, (59) yields a steady-state error",
                   _lt(2.0 * end[0], end[1])),
@@ -193,7 +201,7 @@ def robustness_map(rows: list[dict[str, Any]]) -> list[Statement]:
     for name in by_ctrl:
         n_div = sum(1 for r in by_ctrl[name] if not _stable(r))
         lines.append(f"{name}: worst offset-only error {worst(name, 'ss_tip_error_rad', offset_only):.2e} rad, "
-                     f"worst ramp-end error {worst(name, 'ramp_end_error_rad', ramps):.2e} rad, "
+                     f"worst ramp-end azimuth error {worst(name, 'ramp_end_error_phi1_rad', ramps):.2e} rad, "
                      f"{n_div}/{len(by_ctrl[name])} runs not ok")
     measured = "; ".join(lines)
     if "foc" in by_ctrl and "pd65" in by_ctrl:
@@ -202,11 +210,12 @@ def robustness_map(rows: list[dict[str, Any]]) -> list[Statement]:
                              f"foc {f:.2e}, pd65 {p:.2e} rad", "Sec. VI: C'(0) = 0 removes the offset error; (65) "
                              "violates it", _lt(5 * f, p)))
     if "foc" in by_ctrl and "ioc59" in by_ctrl:
-        f, c = worst("foc", "ramp_end_error_rad", ramps), worst("ioc59", "ramp_end_error_rad", ramps)
-        out.append(Statement("FOC has a smaller error under ramp drift than (59) (worst ramp-end error)",
+        f, c = worst("foc", "ramp_end_error_phi1_rad", ramps), worst("ioc59", "ramp_end_error_phi1_rad", ramps)
+        out.append(Statement("FOC has a smaller error under ramp drift than (59) (worst azimuth error at the end "
+                             "of the ramp)",
                              f"foc {f:.2e}, ioc59 {c:.2e} rad", "Sec. VI-E: (56) gives zero steady error to ramps, "
                              "(59) a constant one", _lt(f, c)))
-    out.append(Statement("per-controller overview", measured, "-", True))
+    out.append(Statement("per-controller overview", measured, "-", None))
     return out
 
 
@@ -233,11 +242,12 @@ def render(name: str, statements: list[Statement]) -> str:
     """Plain-text summary."""
     lines = [f"Campaign {name}: measured outcome vs. the paper", ""]
     for s in statements:
-        lines.append(f"[{'holds' if s.holds else 'DOES NOT HOLD'}] {s.claim}")
+        tag = "info" if s.holds is None else ("holds" if s.holds else "DOES NOT HOLD")
+        lines.append(f"[{tag}] {s.claim}")
         lines.append(f"    measured: {s.measured}")
         lines.append(f"    paper:    {s.paper}")
-    held = sum(s.holds for s in statements)
-    lines += ["", f"{held} of {len(statements)} statements hold."]
+    checked = [s for s in statements if s.holds is not None]
+    lines += ["", f"{sum(bool(s.holds) for s in checked)} of {len(checked)} statements hold."]
     return "\n".join(lines) + "\n"
 
 

@@ -152,15 +152,27 @@ class RemoteBusServer:
         Virtual channel name (default: unique).
     start_timeout : float
         Seconds to wait for the server to accept connections.
+    rt_priority : int
+        Run the server under SCHED_RR at this priority (0: normal scheduling); see
+        `hil.pacing.set_realtime_priority`.
     """
 
-    def __init__(self, port: int | None = None, channel: str | None = None, start_timeout: float = 10.0) -> None:
+    def __init__(self, port: int | None = None, channel: str | None = None, start_timeout: float = 10.0,
+                 rt_priority: int = 0) -> None:
         self.port = free_port() if port is None else int(port)
         self.channel = channel or f"flexlink-{uuid.uuid4().hex[:8]}"
         cmd = [sys.executable, "-m", "can_remote", "--interface=virtual", f"--channel={self.channel}",
                "-H", "127.0.0.1", "-p", str(self.port)]
         self.process = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                                         stderr=subprocess.DEVNULL)
+        if rt_priority:
+            from hil.pacing import set_realtime_priority
+
+            try:
+                set_realtime_priority(rt_priority, self.process.pid)
+            except LinkError:
+                self.stop()
+                raise
         deadline = time.monotonic() + start_timeout
         while True:
             if self.process.poll() is not None:

@@ -20,6 +20,8 @@ def _add_bus_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--channel", help="channel (can0, PCAN_USBBUS1, ws://127.0.0.1:PORT/ ...)")
     g.add_argument("--bitrate", type=int, help="bit rate [bit/s]")
     g.add_argument("--log", type=Path, help="record every frame to this .blf or .asc file")
+    p.add_argument("--rt-priority", type=int, default=0, metavar="N",
+                   help="run under SCHED_RR priority N (1..99) for steadier real-time timing (default: no)")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -65,6 +67,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="0 V after this long without a command [s] (default 3 Ts; lock-step 2 s)")
     r.add_argument("--wait-controller", type=float, default=30.0,
                    help="wait this long for the controller's heartbeat before starting [s]")
+    r.add_argument("--start-remote-server", type=int, metavar="PORT",
+                   help="machines without SocketCAN: start a python-can-remote server on 127.0.0.1:PORT "
+                        "for the session and use it (the controller joins with --interface remote "
+                        "--channel ws://127.0.0.1:PORT/)")
     _add_bus_arguments(r)
     r.set_defaults(handler=rig_command)
 
@@ -98,6 +104,10 @@ def controller_command(args: argparse.Namespace) -> int:
     from hil.errors import ProtocolError
 
     law = _law(args)
+    if args.link == "can":
+        from hil.pacing import set_realtime_priority
+
+        set_realtime_priority(args.rt_priority)
     if args.link == "lockstep":
         from hil.lockstep import serve_lockstep
 
@@ -119,13 +129,31 @@ def controller_command(args: argparse.Namespace) -> int:
 def rig_command(args: argparse.Namespace) -> int:
     """Handler of ``flexlink rig``."""
     from hil.bus import open_bus
+    from hil.errors import ProtocolError
+    from hil.pacing import set_realtime_priority
     from hil.rig import load_rig_system, run_rig
 
     system = load_rig_system(args.system)
-    with open_bus(args.interface, args.channel, args.bitrate, log=args.log) as bus:
-        result, report = run_rig(system, bus, mode=args.mode, duration=args.duration,
-                                 command_timeout=args.command_timeout,
-                                 wait_controller=args.wait_controller, out_dir=args.out)
+    set_realtime_priority(args.rt_priority)
+    server = None
+    interface, channel = args.interface, args.channel
+    if args.start_remote_server is not None:
+        from hil.bus import RemoteBusServer
+
+        if interface not in (None, "remote") or channel is not None:
+            raise ProtocolError("--start-remote-server chooses the bus itself: drop --interface/--channel")
+        server = RemoteBusServer(port=args.start_remote_server, rt_priority=args.rt_priority)
+        interface, channel = "remote", server.url
+        print(f"python-can-remote bus on {server.url}: start the controller with --interface remote "
+              f"--channel {server.url}", file=sys.stderr, flush=True)
+    try:
+        with open_bus(interface, channel, args.bitrate, log=args.log) as bus:
+            result, report = run_rig(system, bus, mode=args.mode, duration=args.duration,
+                                     command_timeout=args.command_timeout,
+                                     wait_controller=args.wait_controller, out_dir=args.out)
+    finally:
+        if server is not None:
+            server.stop()
     print(json.dumps(report.as_dict(), indent=2))
     return 0 if report.ok else 1
 

@@ -11,14 +11,21 @@ values cross the link bit for bit):
   response ``u8 status, f64 commands[m]`` (status 0 = ok; 1 = the law raised: ``u32 length`` +
   UTF-8 message follow). Reset and close answer with ``status, zeros``.
 
-Why a Unix domain socket rather than shared memory (measured by ``bench/link.py``, figures in
-``docs/can_protocol.md``): one UDS round trip between two Python processes costs tens of
-microseconds -- small against a 1-2 ms period and against the 30-140 us of one co-simulation step
--- and it blocks in the kernel, so neither side burns one of the machine's two cores. Shared
-memory is only faster when the waiting side spins (a core per link, and under SCHED_FIFO RT
-throttling); with a blocking semaphore pair the wake-up costs the same as the socket. The socket
-also tells the master at once when the controller dies (EOF / ECONNRESET), which shared memory
-cannot.
+Why a Unix domain socket rather than shared memory (measured by ``bench/link.py`` on this 2-core
+host, one step's message between two Python processes, round trip p50 / p99): Unix socket
+~12 / 20-26 us; shared memory with a spinning waiter ~0.7 / 1-3 us (p99 of milliseconds when the
+two sides do not each have a core); shared memory with a blocking semaphore pair ~5 / 9 us.
+Semaphores would save ~7 us per step, but
+
+* a socket reports the controller's death at once (EOF / ECONNRESET on the next read); a semaphore
+  wait only ends at its timeout, and a SIGKILLed peer leaves its segment in /dev/shm;
+* spinning burns a core per waiting side (the host has two, shared) and is forbidden under
+  SCHED_FIFO (RT throttling stalls the process);
+* a socket lets the master connect to a controller started separately (another terminal, another
+  user), the same way the CAN link does.
+
+The whole link costs ~8 us per 2-DOF step (ratio ~1.2 to in process, ~33x real time) and ~20 us
+per 1-DOF step (ratio ~1.8-2.1: the 1-DOF step itself is only ~25 us); see docs/can_protocol.md.
 """
 
 from __future__ import annotations
@@ -31,7 +38,7 @@ import struct
 import subprocess
 import sys
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -154,7 +161,7 @@ def _serve_connection(law: Any, conn: socket.socket) -> int:
             except Exception as exc:  # the law's failure goes back to the master, whole
                 msg = f"{type(exc).__name__}: {exc}".encode()
                 conn.sendall(bytes([STATUS_FAILED]) + bytes(8 * m) + _LEN.pack(len(msg)) + msg)
-                raise
+                raise ControllerFailed(f"control law failed at t = {t:.6g} s: {msg.decode()}") from exc
             wbuf[0] = STATUS_OK
             conn.sendall(wbuf)
             steps += 1

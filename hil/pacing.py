@@ -78,3 +78,28 @@ def gc_paused(enabled: bool = True) -> Iterator[None]:
     finally:
         gc.enable()
         gc.unfreeze()
+
+
+def set_realtime_priority(priority: int, pid: int = 0) -> None:
+    """Run process ``pid`` (0: this one) under SCHED_RR at ``priority`` (1..99; 0: leave it alone).
+
+    On a loaded host the scheduler can delay the wake-up of a sleeping real-time loop by several
+    milliseconds; a real-time policy removes most of that. The loops here sleep most of each period
+    and spin at most ~200 us, far from the kernel's RT throttling limit (95 % of a core by default).
+
+    Raises
+    ------
+    hil.errors.LinkError
+        The policy cannot be set (no permission: needs CAP_SYS_NICE or an rtprio limit).
+    """
+    if priority <= 0:
+        return
+    import os
+
+    from hil.errors import LinkError
+
+    try:
+        os.sched_setscheduler(pid, os.SCHED_RR, os.sched_param(int(priority)))
+    except (PermissionError, OSError, AttributeError) as exc:
+        raise LinkError(f"cannot set SCHED_RR priority {priority} on process {pid or os.getpid()}: {exc}; "
+                        "run without --rt-priority or grant CAP_SYS_NICE / an rtprio limit") from exc

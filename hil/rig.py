@@ -9,9 +9,10 @@ the rig from hardware.
 * ``lockstep``: the rig waits for every command (up to the command timeout, default 2 s): results
   are deterministic and equal to the in-process run within the CAN scaling resolution.
 * ``realtime``: step k starts at the wall-clock deadline ``t_start + k Ts`` (`DeadlineClock`: sleep,
-  then spin the last 200 us); the command of step k must arrive before the next deadline less `STEP_MARGIN` (the
-  time the FMU step needs), else the previous command is held and a deadline miss counted. A rig late after a host stall catches up
-  step by step (each step still gets its window).
+  then spin the last 200 us); the command of step k must arrive before the next deadline less the
+  time the FMU step needs (`STEP_MARGIN`), else the previous command is held and a deadline miss counted. A rig
+  woken more than Ts/2 late (host stall) counts an overrun and lets its time slip by the lateness
+  rather than rushing through the missed deadlines with no time left for the controller.
 
 Safety: the command timeout (default 3 Ts) is counted in the rig's own periods: 3 consecutive SYNCs
 without an answer in their window -> the rig applies 0 V from that step on (the held command was
@@ -19,7 +20,8 @@ applied for at most 2 periods), sends ``FLX_RigFault(COMMAND_TIMEOUT)`` and hear
 ``SAFE_STOP``, and reports it. Counting periods rather than wall time keeps a host stall that
 freezes both processes from tripping it, while a dead controller trips it after exactly 3 periods.
 Before the very first command 0 V is applied anyway and the controller gets `FIRST_COMMAND_TIMEOUT`
-to start. A controller fault frame or a ``SAFE_STOP``/``FAULT`` controller heartbeat -> 0 V too.
+to start. A controller fault frame or a ``SAFE_STOP``/``FAULT`` controller heartbeat, or a sensor
+value outside its DBC range (the plant left the sensors' range) -> 0 V too.
 """
 
 from __future__ import annotations
@@ -39,7 +41,7 @@ from cosim.system import System
 from cosim.system_toml import load_system
 
 from hil.bus import LinkBus
-from hil.errors import FrameRejected, LinkTimeout
+from hil.errors import FrameRejected, LinkTimeout, ProtocolError
 from hil.link_report import LinkReport
 from hil.pacing import DeadlineClock, gc_paused, latency_stats
 from hil.protocol import (ANGLES, COMMAND, COMMAND_SIGNALS, CTRL_FAULT, CTRL_HEARTBEAT, FAULT_CODES,
@@ -51,8 +53,10 @@ logger = logging.getLogger(__name__)
 LOCKSTEP_COMMAND_TIMEOUT = 2.0
 FIRST_COMMAND_TIMEOUT = 2.0
 """Seconds the rig waits for the very first command (0 V is applied meanwhile) [s]."""
-STEP_MARGIN = 300e-6
-"""Time kept free before the next deadline for the FMU step [s] (real time)."""
+STEP_MARGIN = 100e-6
+"""Least time kept free before the next deadline for the FMU step [s] (real time); the rig keeps
+twice the step cost it observes (exponential average over ~20 steps) when that is more, at most
+0.3 Ts."""
 MIN_WINDOW = 0.5
 """Shortest command window, as a fraction of Ts after the SYNC (real time)."""
 
@@ -63,8 +67,6 @@ def load_rig_system(name_or_file: str | Path) -> System:
     if path.suffix == ".toml" or path.exists():
         return load_system(path, check=False)
     if str(name_or_file) not in available_systems():
-        from hil.errors import ProtocolError
-
         raise ProtocolError(f"--system {name_or_file!r}: neither a TOML file nor a built-in system "
                             f"({', '.join(available_systems())})")
     return builtin_system(str(name_or_file))
@@ -103,8 +105,6 @@ class CanRigPort:
         self._cmd_sigs = []
         for c in self.commands:
             if c not in COMMAND_SIGNALS:
-                from hil.errors import ProtocolError
-
                 raise ProtocolError(f"command {c!r} has no CAN signal ({', '.join(COMMAND_SIGNALS)})")
             self._cmd_sigs.append(COMMAND_SIGNALS[c])
         self.codec = FrameCodec(node="Rig")
@@ -125,6 +125,9 @@ class CanRigPort:
         self._last_cmd_time: float | None = None
         self.last_command_step: int | None = None
         self._missed_in_row = 0
+        self._returned_at: float | None = None
+        self._step_cost = 0.0
+        self.slip = 0.0
         self._last_heartbeat = -1e9
         self.codec.monitor.reset()
 
@@ -200,11 +203,19 @@ class CanRigPort:
         self.k = k + 1
         realtime = self.mode == "realtime"
         if realtime:
+            entered = time.perf_counter()
             if k == 0:
-                self.clock.start(time.perf_counter() + 1e-3)
+                self.clock.start(entered + 1e-3)
+            elif self._returned_at is not None:
+                # what the master did since the last exchange: the FMU step (+ recording)
+                self._step_cost += 0.05 * (entered - self._returned_at - self._step_cost)
             late = self.clock.wait_until(self.clock.deadline(k))
             if late > 0.5 * self.ts:
+                # overrun (host stall): the rig's time slips by the lateness instead of rushing
+                # through the missed deadlines with no time left for the controller
                 self.overruns += 1
+                self.slip += late
+                self.clock.t0 += late
         self.heartbeat()
         if self.safe_stopped_at is not None:
             out[:] = 0.0
@@ -213,17 +224,24 @@ class CanRigPort:
         tor = {"Gamma1": 0.0, "Gamma2": 0.0}
         for (frame, sig), v in zip(self._slots, measured):
             (ang if frame == ANGLES else tor)[sig] = float(v)
-        self._send(ANGLES, ang)
-        self._send(TORQUES, tor)
+        try:
+            angles = self.codec.encode(ANGLES, ang)
+            torques = self.codec.encode(TORQUES, tor)
+        except ProtocolError as exc:  # the plant left the sensors' range: what firmware must do too
+            self._safe_stop(k, "OUT_OF_RANGE", f"sensor value out of its DBC range at step {k} ({exc})")
+            out[:] = 0.0
+            return
+        self.bus.send(angles)
+        self.bus.send(torques)
         self._send(SYNC, {"Mode": MODES[self.mode], "Step": k, "Period": int(round(self.ts * 1e6))})
         sent = time.perf_counter()
         if self._last_cmd_time is None:
             self._last_cmd_time = time.monotonic()
         # real time: the answer must come before the next deadline less the FMU step's margin, and
-        # at least MIN_WINDOW Ts after the SYNC (a rig delayed by a host stall still gives every step
-        # a window, and catches up)
+        # at least MIN_WINDOW Ts after the SYNC
         if realtime:
-            limit = max(self.clock.deadline(k + 1) - STEP_MARGIN, sent + MIN_WINDOW * self.ts)
+            margin = min(max(STEP_MARGIN, 2.0 * self._step_cost), 0.3 * self.ts)
+            limit = max(self.clock.deadline(k + 1) - margin, sent + MIN_WINDOW * self.ts)
         else:
             limit = sent + self.command_timeout
         got = None
@@ -257,6 +275,7 @@ class CanRigPort:
                                 f"{self.command_periods} periods = {self.command_periods * self.ts:.6g} s) "
                                 f"after step {self.last_command_step}")
         out[:] = self.held
+        self._returned_at = time.perf_counter()
 
     def close(self) -> None:
         """Nothing to release (the bus belongs to the caller)."""
@@ -270,6 +289,7 @@ class CanRigPort:
             "deadline_misses": self.misses,
             "deadline_miss_rate": self.misses / n,
             "loop_overruns": self.overruns,
+            "time_slip_s": self.slip,
             "late_commands": self.late_commands,
             "command_latency": latency_stats(self.latency),
             "command_timeout_s": self.command_timeout,
@@ -292,6 +312,10 @@ def run_rig(system: System, bus: LinkBus, mode: str = "realtime", duration: floa
     """
     measured = tuple(system.measured)
     commands = tuple(system.commands)
+    s = system.settings
+    if duration is not None and duration > s.stop_time - s.start_time:
+        system = system.copy()
+        system.settings.stop_time = system.settings.start_time + float(duration)
     with Master(system) as master:
         port = CanRigPort(bus, measured, commands, master.settings.step_size, mode=mode,
                           command_timeout=command_timeout)

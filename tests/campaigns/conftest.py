@@ -63,10 +63,18 @@ def dask_cluster(crasher_fmu: Path, tmp_path_factory: pytest.TempPathFactory):
                 time.sleep(0.5)
         yield address
     finally:
+        try:
+            from distributed import Client
+
+            with Client(address, timeout=5) as c:
+                c.shutdown()                     # scheduler and workers close cleanly
+        except Exception:  # noqa: BLE001
+            pass
         for p in (worker, sched):
-            p.terminate()
-        for p in (worker, sched):
+            if p.poll() is None:
+                p.terminate()
             try:
-                p.wait(timeout=20)
+                p.wait(timeout=5)
             except subprocess.TimeoutExpired:
                 p.kill()
+                p.wait(timeout=10)

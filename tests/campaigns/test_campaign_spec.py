@@ -140,3 +140,11 @@ def test_builtin_campaigns_load_full_and_reduced():
     with pytest.raises(CampaignSpecError, match=r"did you mean 'paper1-fig7'"):
         load_campaign("paper1-fig8")
     assert math.isclose(load_campaign("paper1-fig10").base["ramp_end"], 0.045)
+
+
+def test_law_overrides_can_be_sampled():
+    s = spec(sample={"method": "random", "n": 3, "ranges": {"law.phi_m_deg": [60.0, 70.0]}})
+    vals = [r.params["law.phi_m_deg"] for r in s.runs()]
+    assert len(vals) == 3 and all(60.0 <= v <= 70.0 for v in vals)
+    with pytest.raises(CampaignSpecError, match="two numbers"):
+        spec(sample={"n": 3, "ranges": {"law.realisation": ["a", "b"]}})

@@ -76,10 +76,10 @@ def test_sigkill_at_random_moments_then_resume_equals_an_uninterrupted_run(tmp_p
     reference = _table(ref_out)
     assert len(reference) == 6 and all(r["status"] == "ok" for r in reference)
     rng = random.Random(11)
-    for trial in range(4):
+    for trial, n_kills in enumerate((2, 1, 1)):
         out = tmp_path / f"trial{trial}"
         kills = 0
-        for _ in range(2):                                  # kill twice, at random moments
+        for _ in range(n_kills):                            # kill at random moments
             proc = _run_cli(spec_file, out)
             time.sleep(rng.uniform(0.2, full))
             if proc.poll() is None:

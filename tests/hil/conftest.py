@@ -19,6 +19,20 @@ from hil.lockstep import child_env
 FLEXLINK = [sys.executable, "-m", "flexlink.cli"]
 
 
+def _rt_priority() -> int:
+    """5 when this host lets us use SCHED_RR (real-time sessions then survive host load far better:
+    see docs/can_protocol.md), else 0."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_RR, os.sched_param(5))
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (PermissionError, OSError, AttributeError):
+        return 0
+    return 5
+
+
+RT_PRIORITY = _rt_priority()
+
+
 class Session:
     """Processes started by one test, all killed at teardown."""
 
@@ -34,12 +48,13 @@ class Session:
         return p
 
     def controller(self, law: str = "foc", *extra: str) -> subprocess.Popen:
-        return self.start("controller", "--link", "can", "--controller", law, *extra)
+        return self.start("controller", "--link", "can", "--controller", law,
+                          "--rt-priority", str(RT_PRIORITY), *extra)
 
     def rig(self, mode: str, duration: float, out: str = "rig", system: str = "flexlink2dof",
             *extra: str) -> subprocess.Popen:
         return self.start("rig", "--system", system, "--mode", mode, "--duration", str(duration),
-                          "--out", str(self.tmp / out), *extra)
+                          "--out", str(self.tmp / out), "--rt-priority", str(RT_PRIORITY), *extra)
 
     def wait_for_step(self, step: int, timeout: float = 60.0) -> None:
         """Block until a SYNC with Step >= ``step`` is seen on the bus (a third client listens)."""
@@ -90,7 +105,7 @@ def kill(p: subprocess.Popen) -> float:
 
 @pytest.fixture
 def server() -> Iterator[RemoteBusServer]:
-    with RemoteBusServer() as srv:
+    with RemoteBusServer(rt_priority=RT_PRIORITY) as srv:
         yield srv
 
 

@@ -42,16 +42,17 @@ def test_rig_over_can_lockstep_matches_in_process(session) -> None:
 
 
 # On this shared 2-core host, stalls of the bus server or of a process longer than 3 periods happen
-# every few seconds of a 500 Hz session; the safety reactions under test must then trip too. The
-# fault-injection tests therefore inject their fault early (step 100) and, when the session tripped
-# on its own before the fault was injected -- a distinct outcome, the peer still alive -- start a
-# fresh session (at most 3 attempts). What is asserted after the fault is never relaxed.
+# every few seconds of a 500 Hz session (fewer under SCHED_RR, which the fixtures use when allowed);
+# the safety reactions under test must then trip too. The fault-injection tests therefore give the
+# side not under test a wide timeout, inject their fault early (step 100) and, when the session
+# tripped on its own before the fault was injected -- a distinct outcome, the peer still alive --
+# start a fresh session (at most 3 attempts). What is asserted after the fault is never relaxed.
 ATTEMPTS = 3
 
 
 def test_killed_controller_rig_applies_zero_volts_within_3_periods(session) -> None:
     for _ in range(ATTEMPTS):
-        ctrl = session.controller("foc")
+        ctrl = session.controller("foc", "--sensor-timeout", "1")  # only the rig's timeout is under test
         rig = session.rig("realtime", 1.5)
         try:
             session.wait_for_step(100)
@@ -83,7 +84,7 @@ def test_killed_controller_rig_applies_zero_volts_within_3_periods(session) -> N
 def test_killed_rig_controller_stops_with_clear_message(session) -> None:
     for _ in range(ATTEMPTS):
         ctrl = session.controller("foc")
-        rig = session.rig("realtime", 3.0)
+        rig = session.rig("realtime", 3.0, "rig", "flexlink2dof", "--command-timeout", "1")
         try:
             session.wait_for_step(100)
         except AssertionError:
@@ -119,3 +120,42 @@ def test_stopped_bus_server_reported_by_both_sides(session, server) -> None:
     assert time.monotonic() - t_stop < 10.0
     assert rig_status == 1 and "CAN bus" in rig_err and "lost" in rig_err
     assert ctrl_status == 1 and "bus lost" in ctrl_report["reason"]
+
+
+def test_rig_starts_its_own_remote_server(tmp_path) -> None:
+    """``flexlink rig --start-remote-server PORT``: the bus comes with the rig (127.0.0.1 only)."""
+    import socket
+    import subprocess
+
+    from conftest import FLEXLINK
+    from hil.bus import free_port
+    from hil.lockstep import child_env
+
+    port = free_port()
+    rig = subprocess.Popen([*FLEXLINK, "rig", "--system", "flexlink1dof", "--mode", "lockstep", "--duration",
+                            "0.2", "--start-remote-server", str(port)],
+                           env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    procs = [rig]
+    try:
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
+                break
+            except OSError:
+                assert time.monotonic() < deadline and rig.poll() is None, "rig did not start its server"
+                time.sleep(0.1)
+        ctrl = subprocess.Popen([*FLEXLINK, "controller", "--link", "can", "--controller", "dalpha",
+                                 "--interface", "remote", "--channel", f"ws://127.0.0.1:{port}/"],
+                                env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        procs.append(ctrl)
+        rig_status, rig_report, rig_err = finish(rig)
+        ctrl_status, ctrl_report, _ = finish(ctrl)
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.communicate()
+    assert rig_status == 0 and ctrl_status == 0, rig_err
+    assert f"ws://127.0.0.1:{port}/" in rig_err
+    assert rig_report["steps"] == 201 and ctrl_report["steps"] == 201

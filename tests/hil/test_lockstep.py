@@ -87,3 +87,43 @@ def test_no_controller_listening(sock: Path) -> None:
 def test_bad_controller_name_reported(sock: Path) -> None:
     with pytest.raises(LinkError, match="exited with status 1"):
         LockstepPort(sock, controller="no-such-law", startup_timeout=20.0)
+
+
+def test_law_failure_in_the_process_reaches_the_master(sock: Path) -> None:
+    """A law that raises in its process: the master gets its message, the process exits cleanly."""
+    import threading
+
+    from hil.lockstep import ControllerFailed, serve_lockstep
+
+    class Failing:
+        measured, commands, sample_time, name = ("x",), ("q",), 0.001, "failing"
+
+        def reset(self) -> None:
+            pass
+
+        def step(self, t, measured, out) -> None:
+            if t > 0.0015:
+                raise ValueError("diverged")
+            out[:] = measured * 2
+
+    errors: list[BaseException] = []
+    ready = threading.Event()
+
+    def serve() -> None:
+        try:
+            serve_lockstep(Failing(), sock, accept_timeout=10, ready=ready.set)
+        except BaseException as exc:  # noqa: BLE001
+            errors.append(exc)
+
+    th = threading.Thread(target=serve)
+    th.start()
+    ready.wait(10)
+    port = LockstepPort(sock)
+    out = np.zeros(1)
+    port.exchange(0.0, np.array([1.5]), out)
+    assert out[0] == 3.0
+    with pytest.raises(ControllerFailed, match="ValueError: diverged"):
+        port.exchange(0.002, np.array([1.0]), out)
+    port.close()
+    th.join(5)
+    assert errors and isinstance(errors[0], ControllerFailed) and "t = 0.002 s" in str(errors[0])

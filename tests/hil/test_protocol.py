@@ -171,3 +171,22 @@ def test_node_ignores_frames_it_sends_itself() -> None:
     assert rig.decode(other.encode(COMMAND, {"Q1": 1.0, "Q2": 0.0, "StepEcho": 3}), now=0.0).values["Q1"] == 1.0
     with pytest.raises(ProtocolError, match="node"):
         FrameCodec(node="Robot")
+
+
+def test_crc_is_crc8_autosar_over_bytes_1_to_7_and_data_id() -> None:
+    """The documented formula, re-derived with a plain bitwise CRC-8 (poly 0x2F, init/xor 0xFF)."""
+
+    def crc8(data: bytes) -> int:
+        crc = 0xFF
+        for b in data:
+            crc ^= b
+            for _ in range(8):
+                crc = ((crc << 1) ^ 0x2F) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+        return crc ^ 0xFF
+
+    assert crc8(b"123456789") == 0xDF  # the CRC-8/AUTOSAR check value
+    tx = FrameCodec()
+    for _ in range(17):
+        msg = tx.encode(COMMAND, {"Q1": -3.3, "Q2": 9.99, "StepEcho": 200})
+        counter = msg.data[1] & 0x0F
+        assert msg.data[0] == crc8(bytes(msg.data[1:8]) + bytes([(0x120 + 0x11 * counter) & 0xFF]))
