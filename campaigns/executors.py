@@ -23,6 +23,7 @@ from __future__ import annotations
 import logging
 import multiprocessing
 import os
+import sys
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -37,11 +38,6 @@ RowCallback = Callable[[dict[str, Any]], None]
 
 def _worker_init(level: int) -> None:
     logging.basicConfig(level=level, format="%(levelname)s %(name)s [worker %(process)d]: %(message)s")
-    import atexit  # noqa: PLC0415
-
-    from campaigns.run_one import close_masters  # noqa: PLC0415
-
-    atexit.register(close_masters)
 
 
 def _call(task: dict[str, Any]) -> dict[str, Any]:
@@ -85,7 +81,7 @@ class LocalPoolExecutor:
     retries : int
         Re-runs of a task that crashed its worker before it is recorded as failed.
     start_method : str, optional
-        ``"fork"`` (default where available: workers start at once with the parent's imports;
+        ``"fork"`` (default on Linux: workers start at once with the parent's imports;
         the parent never loads FMUs) or ``"spawn"``.
     """
 
@@ -94,8 +90,8 @@ class LocalPoolExecutor:
     def __init__(self, workers: int | None = None, retries: int = 1, start_method: str | None = None) -> None:
         self.workers = max(1, int(workers or os.cpu_count() or 1))
         self.retries = int(retries)
-        if start_method is None:
-            start_method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+        if start_method is None:   # fork on Linux only (macOS system libraries are not fork-safe)
+            start_method = "fork" if sys.platform.startswith("linux") else "spawn"
         self._ctx = multiprocessing.get_context(start_method)
 
     def _pool(self, n: int) -> ProcessPoolExecutor:

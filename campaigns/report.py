@@ -16,6 +16,7 @@ Contents (each section only when the data allow it):
 from __future__ import annotations
 
 import html
+import json
 import logging
 import math
 from collections import defaultdict
@@ -290,13 +291,16 @@ def write_report(results: str | Path, out_dir: str | Path | None = None) -> Path
         logger.warning("frequency plots skipped: %s", exc)
         freq = []
     sections.append(("Sensitivity and Nyquist plots of the controllers", freq, ""))
-    name = rows[0].get("campaign", store.folder.name)
+    try:
+        name = json.loads((store.folder / "campaign.json").read_text())["spec"]["campaign"]["name"]
+    except (OSError, ValueError, KeyError):
+        name = store.folder.name
     n_fail = sum(r.get("status") == "failed" for r in rows)
     n_div = sum(r.get("status") == "diverged" for r in rows)
     parts = [f"<html><head><meta charset='utf-8'><title>Campaign report {html.escape(str(name))}</title>",
              "<style>body{font-family:sans-serif;max-width:1100px;margin:auto}table{border-collapse:collapse}"
              "td,th{border:1px solid #ccc;padding:2px 6px;font-size:12px}</style></head><body>",
-             f"<h1>Campaign report: {html.escape(str(store.folder))}</h1>",
+             f"<h1>Campaign report: {html.escape(str(name))}</h1><p>{html.escape(str(store.folder))}</p>",
              f"<p>{len(rows)} runs: {len(rows) - n_fail - n_div} ok, {n_div} diverged, {n_fail} failed. "
              f"Swept: {html.escape(', '.join(k[2:] for k in swept_parameters(rows)) or 'nothing')}.</p>"]
     summary = store.folder / "summary.txt"

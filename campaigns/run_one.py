@@ -12,6 +12,7 @@ from __future__ import annotations
 import importlib
 import logging
 import os
+import tempfile
 import time
 import traceback
 from pathlib import Path
@@ -39,6 +40,8 @@ LINK_LENGTH = 0.505
 #: Masters (loaded FMU sets) kept per worker process.
 MAX_CACHED_MASTERS = 8
 _MASTERS: dict[tuple, Any] = {}
+#: Controller processes (lock-step links) kept per worker process, by law configuration.
+_PROCESS_PORTS: dict[tuple, Any] = {}
 
 
 def make_trajectory(setup: RunSetup) -> Any:
@@ -85,10 +88,30 @@ def resolve_hook(hook: str) -> Any:
         raise CampaignSpecError(f"system_hook {hook!r} cannot be imported: {exc}") from exc
 
 
+_CLEANUP_REGISTERED = [False]
+
+
+def _register_cleanup() -> None:
+    """Close the cached masters and controller processes when this process exits.
+
+    ``atexit`` for ordinary processes (inline runs, Dask workers) and a multiprocessing finaliser
+    for pool workers (which leave through ``os._exit`` after running the finalisers).
+    """
+    if _CLEANUP_REGISTERED[0]:
+        return
+    import atexit  # noqa: PLC0415
+    from multiprocessing import util  # noqa: PLC0415
+
+    atexit.register(close_masters)
+    util.Finalize(None, close_masters, exitpriority=10)
+    _CLEANUP_REGISTERED[0] = True
+
+
 def _master_for(system: Any, key: tuple) -> Any:
     from cosim.master import Master  # noqa: PLC0415
     from cosim.system import CheckedSystem  # noqa: PLC0415
 
+    _register_cleanup()
     master = _MASTERS.get(key)
     if master is None:
         while len(_MASTERS) >= MAX_CACHED_MASTERS:      # e.g. a Ts sweep: free the oldest shape
@@ -103,10 +126,43 @@ def _master_for(system: Any, key: tuple) -> Any:
 
 
 def close_masters() -> None:
-    """Free every cached master (end of a worker)."""
+    """Free every cached master and close every controller process (end of a worker)."""
     for m in _MASTERS.values():
         m.close()
     _MASTERS.clear()
+    for port in _PROCESS_PORTS.values():
+        port.close()
+    _PROCESS_PORTS.clear()
+
+
+def _process_port(setup: RunSetup) -> Any:
+    """A `hil.lockstep.LockstepPort` to a controller process serving the run's law (cached).
+
+    One controller process per law configuration and worker; `Master.run` resets the law in its
+    process before each run. The process builds the law with the registry's default trajectory,
+    which `campaigns.spec` enforces for ``controller_process`` campaigns.
+    """
+    from hil.lockstep import LockstepPort  # noqa: PLC0415 (optional layer)
+
+    key = (setup.controller, setup.robot, setup.Ts, tuple(sorted((k, repr(v)) for k, v in setup.law.items())))
+    _register_cleanup()
+    port = _PROCESS_PORTS.get(key)
+    if port is None:
+        sock = Path(tempfile.gettempdir()) / f"flexlink-campaign-{os.getpid()}-{len(_PROCESS_PORTS)}.sock"
+        port = LockstepPort(sock, controller=setup.controller, params=setup.law, robot=setup.robot,
+                            sample_time=setup.Ts, timeout=30.0)
+        _PROCESS_PORTS[key] = port
+    return port
+
+
+def _drop_process_port(port: Any) -> None:
+    for key, p in list(_PROCESS_PORTS.items()):
+        if p is port:
+            del _PROCESS_PORTS[key]
+            try:
+                p.close()
+            except Exception:  # noqa: BLE001
+                pass
 
 
 class RecordingLawPort:
@@ -148,7 +204,7 @@ def execute_run(task: dict[str, Any]) -> dict[str, Any]:
     ----------
     task : dict
         ``run_id``, ``index``, ``repeat``, ``params`` and ``options`` (``fmi``, ``hook``,
-        ``record``, ``out_dir``; optional ``crash_hook`` for tests).
+        ``record``, ``out_dir``).
 
     Returns
     -------
@@ -156,7 +212,6 @@ def execute_run(task: dict[str, Any]) -> dict[str, Any]:
         ``run_id``, ``index``, ``repeat``, every parameter, the metrics, the verdicts, ``status``
         (``ok`` / ``diverged`` / ``failed``), ``error``, ``wall_s``, versions and FMU checksums.
     """
-    from controller.errors import ControllerError  # noqa: PLC0415
     from cosim.errors import StepError  # noqa: PLC0415
 
     opts = task.get("options", {})
@@ -172,20 +227,15 @@ def execute_run(task: dict[str, Any]) -> dict[str, Any]:
         system = build_system(setup, fmi, hook, params)
         key = (setup.robot, fmi, setup.Ts, setup.duration, hook, tuple(sorted(system.components)))
         master = _master_for(system, key)
-        law = make_run_law(setup)
         n = int(round(setup.duration / setup.Ts)) + 1
-        port = RecordingLawPort(law, LAW_SIGNALS[setup.robot], n)
+        in_process = not opts.get("controller_process", False)
+        if in_process:
+            port = RecordingLawPort(make_run_law(setup), LAW_SIGNALS[setup.robot], n)
+        else:
+            port = _process_port(setup)
         try:
             result = master.run(port, duration=setup.duration)
             error = ""
-        except ControllerError as exc:      # the law gave up mid-run (e.g. unreachable deflection)
-            row.update(_versions({"fmus": {n: {"model_name": f.model_name, "sha256": f.sha256}
-                                           for n, f in master.checked.files.items()}}))
-            row.update(status="diverged", diverged=True, error=f"control law stopped: {type(exc).__name__}: {exc}")
-            row.update(design_verdicts(setup, _env_of(setup)))
-            row["wall_s"] = time.perf_counter() - t0
-            row["pid"] = os.getpid()
-            return row
         except StepError as exc:
             result = exc.result
             error = f"StepError: {exc}"
@@ -194,11 +244,31 @@ def execute_run(task: dict[str, Any]) -> dict[str, Any]:
                 master.close()
             except Exception:  # noqa: BLE001
                 pass
+        except Exception as exc:
+            if not in_process:
+                _drop_process_port(port)
+            if not _law_stopped(exc):
+                raise
+            # the law gave up mid-run (e.g. an unreachable deflection): the loop diverged
+            row.update(_versions({"fmus": {n: {"model_name": f.model_name, "sha256": f.sha256}
+                                           for n, f in master.checked.files.items()}}))
+            row.update(status="diverged", diverged=True, error=f"control law stopped: {type(exc).__name__}: {exc}")
+            row.update(design_verdicts(setup, _env_of(setup)))
+            row["wall_s"] = time.perf_counter() - t0
+            row["pid"] = os.getpid()
+            return row
         data = {c: result.data[:, i] for i, c in enumerate(result.columns)}
         data["time"] = result.time
         m = len(result.time)
-        for j, name in enumerate(port.names):
-            data[name] = port.data[:m, j]
+        if in_process:
+            for j, name in enumerate(port.names):
+                data[name] = port.data[:m, j]
+        else:                                # no law signals over the link: the reference is the trajectory's
+            ref = make_trajectory(setup).evaluate(result.time)[:, 0, :]
+            if setup.robot == "2dof":
+                data["phi1_ref"], data["phi2_ref"] = ref[:, 0], ref[:, 1]
+            else:
+                data["theta_l_ref"] = ref[:, 0]
         row.update(_versions(result.metadata))
         if error:
             row.update(status="failed", error=error)
@@ -208,7 +278,8 @@ def execute_run(task: dict[str, Any]) -> dict[str, Any]:
             row["error"] = ""
         row.update(design_verdicts(setup, _env_of(setup)))
         if opts.get("record", True) and opts.get("out_dir"):
-            _save_series(result, port, Path(opts["out_dir"]) / "runs" / task["run_id"], params)
+            _save_series(result, port if in_process else None, Path(opts["out_dir"]) / "runs" / task["run_id"],
+                         params)
     except Exception as exc:  # noqa: BLE001 (one failing run must not stop the campaign)
         logger.error("run %s failed: %s", task["run_id"], exc)
         row.update(status="failed", error=f"{type(exc).__name__}: {exc}")
@@ -252,12 +323,26 @@ def _versions(meta: dict[str, Any]) -> dict[str, Any]:
             "numpy_version": np.__version__}
 
 
-def _save_series(result: Any, port: RecordingLawPort, folder: Path, params: dict[str, Any]) -> None:
+def _save_series(result: Any, port: RecordingLawPort | None, folder: Path, params: dict[str, Any]) -> None:
     from cosim.recording import RunResult  # noqa: PLC0415
 
     m = len(result.time)
-    data = np.column_stack([result.data, port.data[:m]]) if port.names else result.data
+    names = port.names if port is not None else ()
+    data = np.column_stack([result.data, port.data[:m]]) if names else result.data
     meta = dict(result.metadata)
     meta["campaign_params"] = params
-    RunResult(result.time, list(result.columns) + [f"law.{n}" for n in port.names], data, meta,
+    RunResult(result.time, list(result.columns) + [f"law.{n}" for n in names], data, meta,
               result.complete).save(folder)
+
+
+def _law_stopped(exc: BaseException) -> bool:
+    """Whether ``exc`` means the control law itself gave up (in process or in its own process)."""
+    from controller.errors import ControllerError  # noqa: PLC0415
+
+    if isinstance(exc, ControllerError):
+        return True
+    try:
+        from hil.lockstep import ControllerFailed  # noqa: PLC0415
+    except ImportError:  # pragma: no cover
+        return False
+    return isinstance(exc, ControllerFailed)

@@ -64,7 +64,8 @@ def make_executor(workers: int | None = None, scheduler: str | None = None, retr
 
 def tasks_of(spec: CampaignSpec, out_dir: Path, skip: set[str] | None = None) -> list[dict[str, Any]]:
     """The executor tasks of the runs not in ``skip``."""
-    opts = {"fmi": spec.fmi, "hook": spec.system_hook, "record": spec.record, "out_dir": str(out_dir)}
+    opts = {"fmi": spec.fmi, "hook": spec.system_hook, "record": spec.record, "out_dir": str(out_dir),
+            "controller_process": spec.controller_process}
     return [{"run_id": r.run_id, "index": r.index, "repeat": r.repeat, "params": r.params, "options": opts}
             for r in spec.runs() if not skip or r.run_id not in skip]
 

@@ -47,7 +47,9 @@ from campaigns.parameters import LAW_PREFIX, PARAMETERS, build_setup, check_valu
 logger = logging.getLogger(__name__)
 
 CAMPAIGN_KEYS = ("name", "description", "seed", "repeats", "retries", "record", "system_hook", "summary",
-                 "fmi")
+                 "fmi", "controller_process")
+#: Scenario keys a controller process cannot follow (it builds the registry's default trajectory).
+TRAJECTORY_KEYS = ("phi1_target", "phi2_star", "theta_target", "move_start", "move_duration")
 TOP_KEYS = ("campaign", "base", "grid", "sample", "reduced")
 SAMPLE_KEYS = ("method", "n", "ranges")
 SAMPLE_METHODS = ("random", "lhs")
@@ -104,6 +106,10 @@ class CampaignSpec:
         Name of the paper comparison written after the campaign (`campaigns.summaries`), or "".
     fmi : int
         FMI version of the built-in FMUs (2 or 3).
+    controller_process : bool
+        Run each law in its own controller process behind the lock-step link
+        (`hil.lockstep.LockstepPort`) instead of in the worker; the law then follows the
+        registry's default trajectory and its internal signals (``u_hat``) are not recorded.
     description : str
     """
 
@@ -118,6 +124,7 @@ class CampaignSpec:
     system_hook: str = ""
     summary: str = ""
     fmi: int = 2
+    controller_process: bool = False
     description: str = ""
 
     # -- construction ----------------------------------------------------------------------------
@@ -156,7 +163,8 @@ class CampaignSpec:
                    sample=dict(data.get("sample", {})), seed=head.get("seed", 1), repeats=head.get("repeats", 1),
                    retries=head.get("retries", 1), record=head.get("record", True),
                    system_hook=head.get("system_hook", ""), summary=head.get("summary", ""),
-                   fmi=head.get("fmi", 2), description=head.get("description", ""))
+                   fmi=head.get("fmi", 2), controller_process=head.get("controller_process", False),
+                   description=head.get("description", ""))
         spec.validate(source)
         return spec
 
@@ -176,7 +184,7 @@ class CampaignSpec:
         """The TOML structure (inverse of `from_dict`)."""
         head = {"name": self.name, "description": self.description, "seed": self.seed, "repeats": self.repeats,
                 "retries": self.retries, "record": self.record, "system_hook": self.system_hook,
-                "summary": self.summary, "fmi": self.fmi}
+                "summary": self.summary, "fmi": self.fmi, "controller_process": self.controller_process}
         out: dict[str, Any] = {"campaign": head, "base": dict(self.base)}
         if self.grid:
             out["grid"] = {k: list(v) for k, v in self.grid.items()}
@@ -196,7 +204,8 @@ class CampaignSpec:
         for key, value, kind in (("seed", self.seed, int), ("repeats", self.repeats, int),
                                  ("retries", self.retries, int), ("fmi", self.fmi, int),
                                  ("record", self.record, bool), ("system_hook", self.system_hook, str),
-                                 ("summary", self.summary, str)):
+                                 ("summary", self.summary, str),
+                                 ("controller_process", self.controller_process, bool)):
             if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
                 raise CampaignSpecError(f"{source}: [campaign] {key} = {value!r} must be a {kind.__name__}")
         if self.repeats < 1 or self.retries < 0 or self.seed < 0 or self.fmi not in (2, 3):
@@ -222,6 +231,13 @@ class CampaignSpec:
                 raise CampaignSpecError(f"{where}: '{key}' lists a value twice: {values!r}")
         if self.sample:
             self._validate_sample(source, robot)
+        if self.controller_process:
+            used = [k for k in TRAJECTORY_KEYS
+                    if k in self.base or k in self.grid or k in self.sample.get("ranges", {})]
+            if used:
+                raise CampaignSpecError(
+                    f"{source}: controller_process = true runs the law in its own process with the registry's "
+                    f"default trajectory; remove {', '.join(used)} or set controller_process = false")
         runs = self.runs()
         seen: set[tuple[str, Any]] = set()
         for run in runs:           # full check of every run's parameter set (cheap, no FMU)

@@ -20,13 +20,13 @@ def test_subcommands_registered() -> None:
 
 @pytest.mark.parametrize("argv,message", [
     (["controller", "--link", "lockstep", "--controller", "foc"], "needs --socket"),
-    (["controller", "--link", "lockstep", "--controller", "nope", "--socket", "/tmp/x.sock"], "unknown control law"),
-    (["controller", "--link", "lockstep", "--controller", "foc", "--param", "phi_m_deg", "--socket", "/tmp/x"],
+    (["controller", "--link", "lockstep", "--controller", "nope", "--socket", "unused.sock"], "unknown control law"),
+    (["controller", "--link", "lockstep", "--controller", "foc", "--param", "phi_m_deg", "--socket", "unused.sock"],
      "NAME=VALUE"),
     (["rig", "--system", "no-such-system", "--interface", "virtual", "--channel", "x"], "neither a TOML file"),
     (["controller", "--link", "can", "--controller", "foc", "--interface", "no-such-interface"],
      "cannot open CAN bus"),
-    (["replay", "/tmp/does-not-exist.blf", "--controller", "foc"], "does not exist"),
+    (["replay", "does-not-exist.blf", "--controller", "foc"], "does not exist"),
 ])
 def test_user_errors_are_one_line(argv, message, caplog) -> None:
     with caplog.at_level(logging.ERROR):
