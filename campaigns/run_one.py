@@ -109,7 +109,6 @@ def _register_cleanup() -> None:
 
 def _master_for(system: Any, key: tuple) -> Any:
     from cosim.master import Master  # noqa: PLC0415
-    from cosim.system import CheckedSystem  # noqa: PLC0415
 
     _register_cleanup()
     master = _MASTERS.get(key)
@@ -119,9 +118,7 @@ def _master_for(system: Any, key: tuple) -> Any:
         master = Master(system)
         _MASTERS[key] = master
         return master
-    checked = CheckedSystem(system, master.checked.files)
-    checked.validate()                      # coerces and checks this run's start values
-    master.checked.starts = checked.starts  # applied by the next Master.run after its reset
+    master.use_start_values(system)  # checked, applied by the next Master.run after its reset
     return master
 
 

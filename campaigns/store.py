@@ -23,12 +23,12 @@ import json
 import logging
 import math
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 from campaigns.errors import ResultsStoreError
 from campaigns.spec import CampaignSpec, canonical_json
+from cosim.recording import atomic_write
 
 logger = logging.getLogger(__name__)
 
@@ -43,20 +43,8 @@ EXECUTION_COLUMNS = ("wall_s", "pid", "attempts", "executor")
 
 
 def atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` via a temporary file, fsync and ``os.replace``."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    """Write ``text`` to ``path`` all or nothing (see `cosim.recording.atomic_write`)."""
+    atomic_write(path, lambda f: f.write(text), binary=False)
 
 
 class ResultsStore:
@@ -179,19 +167,7 @@ class ResultsStore:
             return out
         table = pa.table({c: _arrow_column([r.get(c) for r in rows]) for c in cols})
         pq_path = self.folder / PARQUET_FILE
-        fd, tmp = tempfile.mkstemp(dir=self.folder, prefix=f".{PARQUET_FILE}.", suffix=".tmp")
-        os.close(fd)
-        try:
-            pq.write_table(table, tmp)
-            with open(tmp, "rb") as f:
-                os.fsync(f.fileno())
-            os.replace(tmp, pq_path)
-        except BaseException:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
-            raise
+        atomic_write(pq_path, lambda f: pq.write_table(table, f), binary=True)
         out["parquet"] = pq_path
         return out
 

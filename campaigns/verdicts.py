@@ -48,7 +48,7 @@ def outer_design(name: str, law: tuple, phi20: float) -> Any:
 
     if name in ("hpf", "motor-only"):
         return None
-    prm = dict(registry._PARAMS_2DOF)  # the registry's defaults (same numbers as the law)
+    prm = registry.default_parameters("2dof")  # the same numbers as the law
     fields = set(Robot2Dof.field_names())
     over = dict(law)
     prm.update({k: v for k, v in over.items() if k in prm})
@@ -83,7 +83,7 @@ def force_design(name: str, law: tuple) -> tuple[Any, Any, float]:
     from controller.design.force import OneDofRobot, design_dalpha, design_pd_equivalent
     from controller.laws.robots import Robot1Dof
 
-    prm = dict(registry._PARAMS_1DOF)
+    prm = registry.default_parameters("1dof")
     over = dict(law)
     prm.update({k: v for k, v in over.items() if k in prm})
     r = Robot1Dof(**{k: v for k, v in over.items() if k in set(Robot1Dof.field_names())})

@@ -56,7 +56,7 @@ from controller.laws.nested_2dof import Nested2DofLaw, OuterRealisation, StaticG
 from controller.laws.robots import Robot1Dof, Robot2Dof
 from controller.trajectory import RestToRestTrajectory
 
-__all__ = ["available", "default_trajectory", "make_law", "LAWS_2DOF", "LAWS_1DOF"]
+__all__ = ["available", "default_parameters", "default_trajectory", "make_law", "LAWS_2DOF", "LAWS_1DOF"]
 
 LAWS_2DOF: tuple[str, ...] = ("foc", "ioc57", "ioc58", "ioc59", "pd65", "hpf", "motor-only")
 LAWS_1DOF: tuple[str, ...] = ("dalpha", "pd")
@@ -98,6 +98,18 @@ _PARAMS_1DOF: dict[str, Any] = {
 def available() -> list[str]:
     """Names accepted by `make_law` (2-DOF first, then 1-DOF)."""
     return [*LAWS_2DOF, *LAWS_1DOF]
+
+
+def default_parameters(robot: str) -> dict[str, Any]:
+    """The design parameters `make_law` uses when no override is given (a copy).
+
+    Parameters
+    ----------
+    robot : str
+        ``"2dof"`` (paper 1) or ``"1dof"`` (paper 2), or one of their aliases.
+    """
+    kind = _robot_kind(robot)
+    return dict(_PARAMS_2DOF if kind == "2dof" else _PARAMS_1DOF)
 
 
 def default_trajectory(robot: str) -> RestToRestTrajectory:

@@ -475,6 +475,17 @@ class Master:
         return meta
 
     # -- teardown -------------------------------------------------------------------------------
+    def use_start_values(self, system: System) -> None:
+        """Take the start values of ``system`` for the next `run` (applied after its reset).
+
+        ``system`` must be the loaded system with other start values only (same FMU files,
+        connections and port mapping), e.g. one point of a campaign sweep; its values are
+        checked against the loaded FMUs exactly as at construction.
+        """
+        checked = CheckedSystem(system, self.checked.files)
+        checked.validate()
+        self.checked.starts = checked.starts
+
     def close(self) -> None:
         """Terminate and free every instance and delete the extracted FMUs."""
         for inst in self.instances.values():

@@ -13,6 +13,7 @@ import json
 import logging
 import os
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -73,12 +74,12 @@ class RunResult:
         arrays = {"time": self.time}
         for i, name in enumerate(self.columns):
             arrays[name] = self.data[:, i]
-        _atomic_write(folder / RESULTS_FILE, lambda f: np.savez(f, **arrays), binary=True)
+        atomic_write(folder / RESULTS_FILE, lambda f: np.savez(f, **arrays), binary=True)
         meta = dict(self.metadata)
         meta["complete"] = self.complete
         meta["columns"] = list(self.columns)
         meta["rows"] = int(len(self.time))
-        _atomic_write(
+        atomic_write(
             folder / METADATA_FILE,
             lambda f: f.write(json.dumps(meta, indent=2, default=_json_default)),
             binary=False,
@@ -101,7 +102,9 @@ def load_run(folder: str | Path) -> RunResult:
     return RunResult(time, cols, data, meta, bool(meta.get("complete", True)))
 
 
-def _atomic_write(path: Path, write, binary: bool) -> None:
+def atomic_write(path: Path, write: Callable[[Any], Any], binary: bool) -> None:
+    """Write ``path`` all or nothing: ``write(file)`` into a temporary file beside it, fsync,
+    ``os.replace``. A reader (or a process killed with SIGKILL) never sees a partial file."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb" if binary else "w") as f:

@@ -12,20 +12,22 @@ values cross the link bit for bit):
   UTF-8 message follow). Reset and close answer with ``status, zeros``.
 
 Why a Unix domain socket rather than shared memory (measured by ``bench/link.py`` on this 2-core
-host, one step's message between two Python processes, round trip p50 / p99): Unix socket
-~12 / 20-26 us; shared memory with a spinning waiter ~0.7 / 1-3 us (p99 of milliseconds when the
-two sides do not each have a core); shared memory with a blocking semaphore pair ~5 / 9 us.
-Semaphores would save ~7 us per step, but
+host, one step's message between two Python processes, round trip p50 / p99): Unix socket with a
+blocking reader 12-36 / 20-90 us (the kernel wake-up dominates, more on an idle host); shared memory
+with a spinning waiter ~0.5-0.7 / 1-3 us (p99 of milliseconds when the two sides do not each have a
+core); shared memory with a blocking semaphore pair 5-50 / 9-100 us. We take the socket and poll it
+with non-blocking reads for `SPIN_BEFORE_BLOCK_S` before blocking (~8 us round trip when both sides
+poll), because
 
 * a socket reports the controller's death at once (EOF / ECONNRESET on the next read); a semaphore
   wait only ends at its timeout, and a SIGKILLed peer leaves its segment in /dev/shm;
-* spinning burns a core per waiting side (the host has two, shared) and is forbidden under
-  SCHED_FIFO (RT throttling stalls the process);
+* unbounded spinning burns a core per waiting side (the host has two, shared) and is forbidden under
+  SCHED_FIFO (RT throttling stalls the process); the bounded poll falls back to blocking;
 * a socket lets the master connect to a controller started separately (another terminal, another
   user), the same way the CAN link does.
 
-The whole link costs ~8 us per 2-DOF step (ratio ~1.2 to in process, ~33x real time) and ~20 us
-per 1-DOF step (ratio ~1.8-2.1: the 1-DOF step itself is only ~25 us); see docs/can_protocol.md.
+The whole link costs ~10-15 us per step: 2-DOF ratio ~1.3 to in process (~35-45x real time), 1-DOF
+ratio 1.1-2.3 (its in-process step is only ~25 us); see ``bench/link.py``.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import select
 import socket
 import struct
 import subprocess
@@ -61,14 +64,33 @@ class ControllerFailed(LinkError, RuntimeError):
     """The control law raised inside the controller process (its message is passed on)."""
 
 
-def _recv_exact(sock: socket.socket, view: memoryview, what: str) -> None:
+#: How long a waiting side polls the socket before it blocks in the kernel [s]. Waking a blocked
+#: process costs ~20-60 us on an idle 2-core host (more than the 2-DOF step itself); polling with
+#: non-blocking reads answers in a few us. The budget bounds the CPU a waiting side burns per step.
+SPIN_BEFORE_BLOCK_S = 200e-6
+
+
+def _recv_exact(sock: socket.socket, view: memoryview, what: str, timeout: float | None = None) -> None:
+    """Fill ``view`` from ``sock`` (a blocking socket without its own timeout).
+
+    Polls with non-blocking reads for up to `SPIN_BEFORE_BLOCK_S`, then waits in ``select`` until
+    data arrives or ``timeout`` seconds (None: forever) have passed since the call.
+    """
     got = 0
     n = len(view)
+    spin_until = time.perf_counter() + SPIN_BEFORE_BLOCK_S
+    deadline = None if timeout is None else time.monotonic() + timeout
     while got < n:
         try:
-            k = sock.recv_into(view[got:], n - got)
-        except socket.timeout:
-            raise LinkTimeout(f"no {what} from the peer within {sock.gettimeout()} s") from None
+            k = sock.recv_into(view[got:], n - got, socket.MSG_DONTWAIT)
+        except BlockingIOError:
+            if time.perf_counter() < spin_until:
+                continue
+            remaining = None if deadline is None else deadline - time.monotonic()
+            if remaining is not None and remaining <= 0:
+                raise LinkTimeout(f"no {what} from the peer within {timeout} s") from None
+            select.select([sock], [], [], remaining)
+            continue
         except (ConnectionResetError, BrokenPipeError) as exc:
             raise PeerLost(f"the peer closed the lock-step link while waiting for {what}: {exc}") from None
         if k == 0:
@@ -262,15 +284,15 @@ class LockstepPort:
                                       f"{startup_timeout} s; start 'flexlink controller --link lockstep "
                                       f"--socket {self.socket_path} --controller NAME'") from None
                 time.sleep(0.02)
-        sock.settimeout(max(self.timeout, startup_timeout))
+        sock.settimeout(None)  # blocking; _recv_exact keeps the deadlines
         self._sock = sock
         sock.sendall(_HELLO.pack(MAGIC, VERSION))
         hdr = bytearray(_LEN.size)
-        _recv_exact(sock, memoryview(hdr), "handshake")
+        handshake_timeout = max(self.timeout, startup_timeout)
+        _recv_exact(sock, memoryview(hdr), "handshake", handshake_timeout)
         blob = bytearray(_LEN.unpack(hdr)[0])
-        _recv_exact(sock, memoryview(blob), "handshake")
+        _recv_exact(sock, memoryview(blob), "handshake", handshake_timeout)
         spec = json.loads(blob.decode())
-        sock.settimeout(self.timeout)
         self.spec = spec
         self.measured: tuple[str, ...] = tuple(spec["measured"])
         self.commands: tuple[str, ...] = tuple(spec["commands"])
@@ -295,16 +317,16 @@ class LockstepPort:
         except (BrokenPipeError, ConnectionResetError, OSError) as exc:
             raise PeerLost(self._dead(f"cannot send to the controller process: {exc}")) from None
         try:
-            _recv_exact(sock, self._rview, "commands")
+            _recv_exact(sock, self._rview, "commands", self.timeout)
         except LinkTimeout:
             raise LinkTimeout(self._dead(f"the controller process did not answer within {self.timeout} s")) from None
         except PeerLost:
             raise PeerLost(self._dead("the controller process closed the lock-step link")) from None
         if self._rbuf[0] != STATUS_OK:
             hdr = bytearray(_LEN.size)
-            _recv_exact(sock, memoryview(hdr), "error message")
+            _recv_exact(sock, memoryview(hdr), "error message", self.timeout)
             text = bytearray(_LEN.unpack(hdr)[0])
-            _recv_exact(sock, memoryview(text), "error message")
+            _recv_exact(sock, memoryview(text), "error message", self.timeout)
             raise ControllerFailed(f"control law {self.spec['law']} failed in its process: {text.decode()}")
 
     def _dead(self, what: str) -> str:
