@@ -40,9 +40,31 @@ def _worker_init(level: int) -> None:
     logging.basicConfig(level=level, format="%(levelname)s %(name)s [worker %(process)d]: %(message)s")
 
 
+_BLAS_LIMITED: list[bool] = [False]
+
+
+def _one_blas_thread_per_worker() -> None:
+    """Limit BLAS/OpenMP to one thread in this worker process (once per process).
+
+    Runs are parallel across workers already; numpy's OpenBLAS pool would add a thread per core in
+    every worker, whose spin-waiting steals the other workers' cores (measured with
+    ``bench/campaign.py``: 2 local workers 1.3-1.6x faster than 1 without the limit, 2.0x with it).
+    """
+    if _BLAS_LIMITED[0]:
+        return
+    _BLAS_LIMITED[0] = True
+    try:
+        from threadpoolctl import threadpool_limits  # noqa: PLC0415
+    except ImportError:  # pragma: no cover - a declared dependency
+        logger.warning("threadpoolctl is missing: BLAS threads are not limited in campaign workers")
+        return
+    threadpool_limits(limits=1)
+
+
 def _call(task: dict[str, Any]) -> dict[str, Any]:
     from campaigns.run_one import execute_run  # noqa: PLC0415
 
+    _one_blas_thread_per_worker()
     return execute_run(task)
 
 
