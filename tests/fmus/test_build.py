@@ -21,7 +21,7 @@ from fmus.build import build_fmu, discover_models, model_dir, source_files
 from fmus.errors import FmuBuildError, FmuNotFoundError
 from fmus.variable_table import load_table
 
-from conftest import write_probe_model
+from probe_model import write_probe_model
 from fmu_harness import MODEL_FMI
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -215,7 +215,7 @@ def test_compiler_errors_are_reported(tmp_path: Path) -> None:
 
 
 def test_warnings_are_errors(tmp_path: Path) -> None:
-    from conftest import PROBE_MODEL
+    from probe_model import PROBE_MODEL
 
     write_probe_model(tmp_path / "models", model_c=PROBE_MODEL + "\nstatic int unused_function(void) { return 1; }\n")
     with pytest.raises(FmuBuildError, match="unused"):

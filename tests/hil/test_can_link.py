@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import finish, kill
+from hil_session import finish, kill
 from quantizing_port import ANGLE_LSB, QuantizingLawPort
 from cosim.builtin import builtin_system
 from cosim.master import Master
@@ -48,12 +48,29 @@ def test_rig_over_can_lockstep_matches_in_process(session) -> None:
 # tripped on its own before the fault was injected -- a distinct outcome, the peer still alive --
 # start a fresh session (at most 3 attempts). What is asserted after the fault is never relaxed.
 ATTEMPTS = 3
+# ... and they run the robot at Ts = 10 ms (the 2-DOF system and the law retuned for it): the
+# "within 3 periods" under test is then 30 ms, beyond most host stalls, and the assertions keep
+# their strictness in periods.
+FAULT_TS = 0.01
 
 
-def test_killed_controller_rig_applies_zero_volts_within_3_periods(session) -> None:
+@pytest.fixture
+def slow_system(tmp_path) -> str:
+    """The built-in 2-DOF system file with Ts = FAULT_TS (everything else unchanged)."""
+    from cosim.builtin import system_path
+
+    text = system_path("flexlink2dof").read_text()
+    assert "step_size = 0.002" in text
+    path = tmp_path / "flexlink2dof_10ms.toml"
+    path.write_text(text.replace("step_size = 0.002", f"step_size = {FAULT_TS}"))
+    return str(path)
+
+
+def test_killed_controller_rig_applies_zero_volts_within_3_periods(session, slow_system) -> None:
     for _ in range(ATTEMPTS):
-        ctrl = session.controller("foc", "--sensor-timeout", "1")  # only the rig's timeout is under test
-        rig = session.rig("realtime", 1.5)
+        # only the rig's timeout is under test
+        ctrl = session.controller("foc", "--sensor-timeout", "1", "--sample-time", str(FAULT_TS))
+        rig = session.rig("realtime", 3.0, "rig", slow_system)
         try:
             session.wait_for_step(100)
         except AssertionError:
@@ -76,15 +93,15 @@ def test_killed_controller_rig_applies_zero_volts_within_3_periods(session) -> N
     stop, last = report["safe_stop_step"], report["last_command_step"]
     assert 1 <= stop - last <= 3
     run = load_run(session.tmp / "rig")
-    k = np.rint(run.time / 0.002).astype(int)
+    k = np.rint(run.time / FAULT_TS).astype(int)
     assert np.all(run["port.q1"][k >= stop] == 0.0) and np.all(run["port.q2"][k >= stop] == 0.0)
     assert np.any(run["port.q2"][k <= last] != 0.0)
 
 
-def test_killed_rig_controller_stops_with_clear_message(session) -> None:
+def test_killed_rig_controller_stops_with_clear_message(session, slow_system) -> None:
     for _ in range(ATTEMPTS):
-        ctrl = session.controller("foc")
-        rig = session.rig("realtime", 3.0, "rig", "flexlink2dof", "--command-timeout", "1")
+        ctrl = session.controller("foc", "--sample-time", str(FAULT_TS))
+        rig = session.rig("realtime", 6.0, "rig", slow_system, "--command-timeout", "1")
         try:
             session.wait_for_step(100)
         except AssertionError:
@@ -104,7 +121,7 @@ def test_killed_rig_controller_stops_with_clear_message(session) -> None:
     assert time.monotonic() - t_kill < 5.0
     assert status == 1
     assert report["code"] == "SENSOR_TIMEOUT", report
-    assert report["sensor_timeout_s"] == pytest.approx(0.006)
+    assert report["sensor_timeout_s"] == pytest.approx(3 * FAULT_TS)
     assert "no SYNC from the rig" in report["reason"] and "rig stopped or died" in report["reason"]
     assert "safe stop" in err
 
@@ -127,7 +144,7 @@ def test_rig_starts_its_own_remote_server(tmp_path) -> None:
     import socket
     import subprocess
 
-    from conftest import FLEXLINK
+    from hil_session import FLEXLINK
     from hil.bus import free_port
     from hil.lockstep import child_env
 

@@ -6,7 +6,7 @@ import can
 import numpy as np
 from cantools.autosar.end_to_end import compute_profile2_crc
 
-from conftest import finish
+from hil_session import finish
 from quantizing_port import QuantizingLawPort
 from cosim.builtin import builtin_system
 from cosim.master import Master

@@ -8,7 +8,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from conftest import FLEXLINK, finish
+from hil_session import FLEXLINK, finish
 from cosim.builtin import builtin_system
 from cosim.master import Master
 from cosim.port import OpenLoopPort

@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from conftest import finish
+from hil_session import finish
 from cosim.recording import load_run
 
 
