@@ -44,7 +44,7 @@ CMAKE_DIR = PACKAGE_DIR  # fmus/CMakeLists.txt
 #: Runtime C sources compiled into every FMU (plus fmi2Functions.c or fmi3Functions.c).
 RUNTIME_SOURCES = ("instance.c", "values.c", "fmu_state.c")
 #: Runtime files staged into every FMU (plus fmi2Functions.c or fmi3Functions.c).
-RUNTIME_FILES = ("model.h", "instance.h", "variable_table.h") + RUNTIME_SOURCES
+RUNTIME_FILES = ("model.h", "instance.h", "variable_table.h", "fmi3_prelude.h") + RUNTIME_SOURCES
 #: The FMI interface sources of each version.
 INTERFACE_SOURCES = {2: ("fmi2Functions.c",), 3: ("fmi3Functions.c", "fmi3Unsupported.c")}
 _ZIP_DATE = (2020, 1, 1, 0, 0, 0)  # fixed timestamps: identical inputs give identical archives

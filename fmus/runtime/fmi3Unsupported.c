@@ -10,28 +10,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "variables.h"
-
-#if defined(FLX_ENABLE_PREFIX) && !defined(DISABLE_PREFIX)
-#define FLX_PASTE2(a, b) a##b
-#define FLX_PASTE(a, b) FLX_PASTE2(a, b)
-#define FMI3_FUNCTION_PREFIX FLX_PASTE(MODEL_IDENTIFIER, _)
-#endif
-
-#include "fmi3Functions.h" /* from fmpy's c-code folder; never copied into the repository */
-#include "instance.h"
-
-#define INST ((ModelInstance *)instance)
-#define CHECK_INSTANCE()                                                                           \
-    do {                                                                                           \
-        if (!instance) {                                                                           \
-            return fmi3Error;                                                                      \
-        }                                                                                          \
-    } while (0)
-
-#define NOT_PROVIDED(fn, reason)                                                                   \
-    CHECK_INSTANCE();                                                                              \
-    return (fmi3Status)flx_unsupported(INST, #fn, reason)
+#include "fmi3_prelude.h"
 
 /* ---- configuration mode, clocks, discrete states (not provided) ------------------------------------ */
 
