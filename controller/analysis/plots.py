@@ -21,6 +21,15 @@ def _pyplot():  # imported lazily so that the analysis never needs matplotlib
     return plt
 
 
+def _save(plt, fig, path: Path) -> Path:
+    """Lay out, write ``path`` (PNG), close the figure."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    logger.info("wrote %s", path)
+    return path
+
+
 def plot_bode(data: Sequence[FrequencyData], path: Path, title: str = "") -> Path:
     """Bode magnitude/phase of one or more responses, written to ``path`` (PNG)."""
     plt = _pyplot()
@@ -37,11 +46,7 @@ def plot_bode(data: Sequence[FrequencyData], path: Path, title: str = "") -> Pat
     ax_m.set_title(title)
     for ax in (ax_m, ax_p):
         ax.grid(True, which="both", lw=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    logger.info("wrote %s", path)
-    return path
+    return _save(plt, fig, path)
 
 
 def plot_nyquist(data: Sequence[FrequencyData], path: Path, title: str = "", limit: float = 3.0) -> Path:
@@ -62,11 +67,7 @@ def plot_nyquist(data: Sequence[FrequencyData], path: Path, title: str = "", lim
     ax.grid(True, lw=0.3)
     ax.legend(loc="best")
     ax.set_title(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    logger.info("wrote %s", path)
-    return path
+    return _save(plt, fig, path)
 
 
 def plot_sensitivities(sens: Sequence[tuple[str, Sensitivities]], path: Path, title: str = "") -> Path:
@@ -83,11 +84,7 @@ def plot_sensitivities(sens: Sequence[tuple[str, Sensitivities]], path: Path, ti
     a1.set_title(title)
     for ax in (a1, a2):
         ax.grid(True, which="both", lw=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    logger.info("wrote %s", path)
-    return path
+    return _save(plt, fig, path)
 
 
 def plot_region(K_grid: np.ndarray, v_grid: np.ndarray, ok: np.ndarray, points: Sequence[tuple[float, float]],
@@ -102,8 +99,4 @@ def plot_region(K_grid: np.ndarray, v_grid: np.ndarray, ok: np.ndarray, points: 
     ax.set_xlabel("K [N/m]")
     ax.set_ylabel("v [N s/m]")
     ax.set_title(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    logger.info("wrote %s", path)
-    return path
+    return _save(plt, fig, path)
