@@ -165,6 +165,20 @@ static FlxStatus before_get(ModelInstance *inst, const char *function, const uin
     return FLX_OK;
 }
 
+/* The checks every set shares: a mode that allows setting, and non-NULL arrays. */
+static bool before_set(ModelInstance *inst, const char *function, const uint32_t vr[],
+                       const void *values, size_t n) {
+    if (!flx_allowed(inst, function,
+                     FLX_MODE_INSTANTIATED | FLX_MODE_INITIALIZATION | FLX_MODE_STEP)) {
+        return false;
+    }
+    if (n > 0 && (!vr || !values)) {
+        flx_fail(inst, "%s: NULL array for %u values", function, (unsigned)n);
+        return false;
+    }
+    return true;
+}
+
 /* ---- values ------------------------------------------------------------------------------ */
 
 FlxStatus flx_get_float64(ModelInstance *inst, const char *function, const uint32_t vr[],
@@ -198,12 +212,8 @@ FlxStatus flx_get_float64(ModelInstance *inst, const char *function, const uint3
 FlxStatus flx_set_float64(ModelInstance *inst, const char *function, const uint32_t vr[],
                           size_t n, const double values[]) {
     size_t i;
-    if (!flx_allowed(inst, function,
-                     FLX_MODE_INSTANTIATED | FLX_MODE_INITIALIZATION | FLX_MODE_STEP)) {
+    if (!before_set(inst, function, vr, values, n)) {
         return FLX_ERROR;
-    }
-    if (n > 0 && (!vr || !values)) {
-        return flx_fail(inst, "%s: NULL array for %u values", function, (unsigned)n);
     }
     for (i = 0; i < n; i++) {
         const FlxVariable *v;
@@ -241,12 +251,8 @@ FlxStatus flx_get_int32(ModelInstance *inst, const char *function, const uint32_
 FlxStatus flx_set_int32(ModelInstance *inst, const char *function, const uint32_t vr[], size_t n,
                         const int32_t values[]) {
     size_t i;
-    if (!flx_allowed(inst, function,
-                     FLX_MODE_INSTANTIATED | FLX_MODE_INITIALIZATION | FLX_MODE_STEP)) {
+    if (!before_set(inst, function, vr, values, n)) {
         return FLX_ERROR;
-    }
-    if (n > 0 && (!vr || !values)) {
-        return flx_fail(inst, "%s: NULL array for %u values", function, (unsigned)n);
     }
     for (i = 0; i < n; i++) {
         const FlxVariable *v = lookup(inst, function, vr[i], FLX_INT32);
@@ -279,12 +285,8 @@ FlxStatus flx_get_boolean(ModelInstance *inst, const char *function, const uint3
 FlxStatus flx_set_boolean(ModelInstance *inst, const char *function, const uint32_t vr[],
                           size_t n, const bool values[]) {
     size_t i;
-    if (!flx_allowed(inst, function,
-                     FLX_MODE_INSTANTIATED | FLX_MODE_INITIALIZATION | FLX_MODE_STEP)) {
+    if (!before_set(inst, function, vr, values, n)) {
         return FLX_ERROR;
-    }
-    if (n > 0 && (!vr || !values)) {
-        return flx_fail(inst, "%s: NULL array for %u values", function, (unsigned)n);
     }
     for (i = 0; i < n; i++) {
         const FlxVariable *v = lookup(inst, function, vr[i], FLX_BOOLEAN);
@@ -317,12 +319,8 @@ FlxStatus flx_get_string(ModelInstance *inst, const char *function, const uint32
 FlxStatus flx_set_string(ModelInstance *inst, const char *function, const uint32_t vr[], size_t n,
                          const char *const values[]) {
     size_t i;
-    if (!flx_allowed(inst, function,
-                     FLX_MODE_INSTANTIATED | FLX_MODE_INITIALIZATION | FLX_MODE_STEP)) {
+    if (!before_set(inst, function, vr, values, n)) {
         return FLX_ERROR;
-    }
-    if (n > 0 && (!vr || !values)) {
-        return flx_fail(inst, "%s: NULL array for %u values", function, (unsigned)n);
     }
     for (i = 0; i < n; i++) {
         const FlxVariable *v = lookup(inst, function, vr[i], FLX_STRING);
