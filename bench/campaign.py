@@ -5,7 +5,10 @@ Prints, for one 24-run campaign (2-DOF robot, FOC, 4 s runs, offset x noise x 2 
 * runs per minute (wall clock of `campaigns.run_campaign`, pool / cluster start-up included, and
   in steady state: from the first to the last finished run);
 * speed-ups of 2 local workers and of Dask (2 workers) over 1 local worker
-  (targets of the issue: >= 1.8x local, >= 1.6x Dask);
+  (targets of the issue: >= 1.8x local, >= 1.6x Dask). Dask is measured twice on one cluster:
+  the first campaign on freshly started workers (each pays its imports, ~2 s, once: the executor
+  preloads them in parallel) and a second campaign on the same, now warm, workers -- the
+  throughput of a cluster in use;
 * per-run overhead as a fraction of the wall time: ``1 - sum(run compute time) / (workers x wall)``
   overall, and ``1 - median(run time) (n - 1) / (workers x steady wall)`` in steady state (the
   run compute time is measured inside the worker and includes law construction and metrics);
@@ -102,8 +105,8 @@ def start_dask() -> tuple[str, list[subprocess.Popen]]:
         try:
             with Client(address, timeout=5) as c:
                 c.wait_for_workers(2, timeout=30)
-                # warm the workers (imports, FMU builds) so that the figure is about throughput
-                c.gather(c.map(lambda x: __import__("campaigns.run_one") and x, range(2), pure=False))
+                # the cluster is up and idle, as a user's would be before a campaign; the executor
+                # itself warms the workers (imports) at the start of the campaign, inside the timing
             return address, procs
         except (OSError, TimeoutError):
             if time.monotonic() > deadline:
@@ -138,10 +141,11 @@ def main() -> None:
     two = measure("local, 2 workers", spec, LocalPoolExecutor(2), 2)
     address, procs = start_dask()
     try:
+        cold = measure("dask, 2 fresh workers", spec, DaskExecutor(address), 2)
         dk = measure("dask, 2 workers", spec, DaskExecutor(address), 2)
     finally:
         stop_dask(address, procs)
-    for fig, target in ((two, 1.8), (dk, 1.6)):
+    for fig, target in ((two, 1.8), (cold, 1.6), (dk, 1.6)):
         print(f"speed-up {fig['label']:<18} {fig['runs_per_min'] / one['runs_per_min']:4.2f}x overall, "
               f"{fig['steady_runs_per_min'] / one['steady_runs_per_min']:4.2f}x steady (target >= {target}x)")
     if not args.skip_map:

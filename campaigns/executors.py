@@ -38,6 +38,15 @@ RowCallback = Callable[[dict[str, Any]], None]
 
 def _worker_init(level: int) -> None:
     logging.basicConfig(level=level, format="%(levelname)s %(name)s [worker %(process)d]: %(message)s")
+    _preload()
+
+
+def _preload() -> None:
+    """Worker start-up: one BLAS thread and the run's imports (`campaigns.run_one.preload`)."""
+    from campaigns.run_one import preload  # noqa: PLC0415
+
+    _one_blas_thread_per_worker()
+    preload()
 
 
 _BLAS_LIMITED: list[bool] = [False]
@@ -204,6 +213,10 @@ class DaskExecutor:
             raise CampaignError(f"cannot connect to the Dask scheduler at {self.address}: {exc}; start one with "
                                 "'dask scheduler --host 127.0.0.1 --port PORT'") from exc
         try:
+            try:   # warm every worker in parallel before the first run (imports, BLAS threads)
+                client.run(_preload)
+            except Exception as exc:  # noqa: BLE001 (the runs themselves report a broken worker)
+                logger.warning("could not preload the Dask workers: %s", exc)
             attempts: dict[str, int] = {}
             by_key: dict[str, dict[str, Any]] = {}
 

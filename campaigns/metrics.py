@@ -20,6 +20,9 @@ HF_CUTOFF_HZ = 20.0
 #: Settling band: fraction of the move amplitude (with a floor of 1 mrad).
 SETTLING_FRACTION = 0.02
 SETTLING_FLOOR = 1e-3
+#: Damping-ratio estimate: extrema below this |error| [rad] are noise, and at most this many are used.
+DAMPING_FLOOR = 1e-5
+DAMPING_PEAKS = 6
 #: Window [s] of the "just before the ramp" and "end of the ramp" errors.
 RAMP_WINDOW = 0.5
 
@@ -92,6 +95,69 @@ def residual_vibration(t: np.ndarray, x: np.ndarray, window: float) -> float:
     return float(0.5 * (np.max(r) - np.min(r)))
 
 
+def extrema(e: np.ndarray) -> np.ndarray:
+    """Indices of the local extrema of ``e``: where its first difference changes sign (a flat top once,
+    at its first sample)."""
+    d = np.diff(e)
+    nz = np.nonzero(d)[0]
+    if nz.size < 2:
+        return np.zeros(0, dtype=int)
+    s = np.sign(d[nz])
+    turns = np.nonzero(s[1:] != s[:-1])[0]
+    return nz[turns] + 1
+
+
+def damping_ratio(t: np.ndarray, e: np.ndarray, t_from: float, floor: float = DAMPING_FLOOR,
+                  max_peaks: int = DAMPING_PEAKS) -> float:
+    """Damping ratio of the oscillation of ``e`` after ``t_from``, by the logarithmic decrement.
+
+    The extrema of ``e`` after ``t_from`` with ``|e|`` above ``floor`` (at most ``max_peaks``,
+    alternating in sign, i.e. half a period apart) are fitted by ``ln|e_k| = a - delta k`` (least
+    squares); ``delta`` is the decrement per half period and ``zeta = delta / sqrt(pi^2 + delta^2)``.
+    For ``e = A exp(-zeta w t) cos(w_d t)`` this returns ``zeta``. NaN with fewer than three such
+    extrema (no measurable oscillation); a growing oscillation gives a negative value.
+    """
+    m = t >= t_from - 1e-12
+    ee = e[m]
+    idx = extrema(ee)
+    peaks: list[float] = []
+    last_sign = 0.0
+    for i in idx:
+        v = float(ee[i])
+        if abs(v) <= floor or math.copysign(1.0, v) == last_sign:
+            if peaks and abs(v) <= floor:
+                break                    # the oscillation has decayed into the floor
+            continue                     # not alternating: a ripple on one side of zero
+        peaks.append(abs(v))
+        last_sign = math.copysign(1.0, v)
+        if len(peaks) == max_peaks:
+            break
+    if len(peaks) < 3:
+        return math.nan
+    k = np.arange(len(peaks), dtype=float)
+    delta = -float(np.polyfit(k, np.log(peaks), 1)[0])
+    return delta / math.sqrt(math.pi ** 2 + delta ** 2)
+
+
+def vibration_growth(t: np.ndarray, x: np.ndarray, t_from: float, window: float) -> float:
+    """Growth of the residual vibration over the second half of the interval after ``t_from``.
+
+    ``residual_vibration`` over the final ``window`` divided by the same measure over the window
+    centred half-way between ``t_from`` (the end of the move) and the end of the run: > 1 when the
+    vibration keeps growing (a slowly unstable loop, paper 1 Fig. 12's "the amplitude of phi2 is
+    gradually increasing"), ~1 once it is stationary (e.g. a friction limit cycle), < 1 while it
+    decays. NaN when the two windows overlap or the earlier one is flat.
+    """
+    t_end = float(t[-1])
+    t_early = 0.5 * (t_from + t_end) - 0.5 * window
+    if t_early < t_from - 1e-12 or t_early + window > t_end - window + 1e-12:
+        return math.nan
+    m = _window(t, t_early, t_early + window)
+    early = residual_vibration(t[m], x[m], window)
+    late = residual_vibration(t, x, window)
+    return late / early if early > 0.0 else math.nan
+
+
 def rms(x: np.ndarray) -> float:
     """Root mean square."""
     return float(np.sqrt(np.mean(np.square(x)))) if x.size else math.nan
@@ -119,6 +185,22 @@ def hf_rms(x: np.ndarray, dt: float, f_cut: float = HF_CUTOFF_HZ) -> float:
 def fraction_true(flags: np.ndarray) -> float:
     """Fraction of samples with ``flag > 0.5`` (Boolean signals are recorded as 0/1)."""
     return float(np.mean(flags > 0.5)) if flags.size else math.nan
+
+
+def saturation_fraction(flags: list[np.ndarray], commands: list[np.ndarray], v_s: float | None) -> float:
+    """Fraction of samples in which any amplifier saturates.
+
+    An amplifier saturates when its flag is set (``|u| > V_s``) or, with ``v_s`` given, when the
+    command already sits at the limit (``|q| >= v_s``: the controller's own clipping).
+    """
+    sat = np.zeros(flags[0].shape, dtype=bool)
+    for f in flags:
+        sat |= f > 0.5
+    if v_s is not None:
+        limit = v_s * (1.0 - 1e-9)
+        for q in commands:
+            sat |= np.abs(q) >= limit
+    return fraction_true(sat.astype(float))
 
 
 def diverged(errors: list[np.ndarray], limit: float = DIVERGENCE_LIMIT) -> bool:
@@ -159,7 +241,7 @@ def _move_metrics(t: np.ndarray, y: np.ndarray, e: np.ndarray, y0: float, y1: fl
 
 def metrics_2dof(data: dict[str, np.ndarray], *, ref: np.ndarray, targets: tuple[tuple[float, float], ...],
                  move: tuple[float, float], l: float, ss_window: float, ramp: tuple[float, float] | None,
-                 dt: float) -> dict[str, Any]:
+                 dt: float, v_s: float | None = None) -> dict[str, Any]:
     """Metrics of a 2-DOF run.
 
     Parameters
@@ -179,6 +261,9 @@ def metrics_2dof(data: dict[str, np.ndarray], *, ref: np.ndarray, targets: tuple
     ramp : (start, end) of the disturbance ramp or None.
     dt : float
         Sampling period of the record [s].
+    v_s : float, optional
+        Amplifier saturation [V]: a command ``|q| >= v_s`` counts as saturated even when the
+        controller clipped it already (the amplifiers then never see more than ``v_s``).
     """
     t = data["time"]
     phi = np.column_stack([data["plant.phi1"], data["plant.phi2"]])
@@ -204,7 +289,19 @@ def metrics_2dof(data: dict[str, np.ndarray], *, ref: np.ndarray, targets: tuple
     out["overshoot_percent"] = max(shoots) if shoots else math.nan
     settle = [x[1] for x in os_st]
     out["settling_time_s"] = math.nan if any(math.isnan(s) for s in settle) else max(settle)
-    out["residual_vibration_rad"] = max(residual_vibration(t, e[:, i], ss_window) for i in range(2))
+    vib = [residual_vibration(t, e[:, i], ss_window) for i in range(2)]
+    out["residual_vibration_phi1_rad"], out["residual_vibration_phi2_rad"] = vib
+    out["residual_vibration_rad"] = max(vib)
+    # at the tip: an azimuth swing moves it by l cos(phi2) dphi1, an attitude swing by l dphi2
+    c2 = abs(math.cos(targets[-1][1]))
+    out["residual_vibration_phi1_mm"] = 1000.0 * l * c2 * vib[0]
+    out["residual_vibration_phi2_mm"] = 1000.0 * l * vib[1]
+    zetas = [damping_ratio(t, e[:, i], move[1]) for i in range(2)]
+    out["damping_ratio_phi1"], out["damping_ratio_phi2"] = zetas
+    valid = [z for z in zetas if not math.isnan(z)]
+    out["damping_ratio"] = min(valid) if valid else math.nan
+    for i in range(2):
+        out[f"vibration_growth_phi{i + 1}"] = vibration_growth(t, e[:, i], move[1], ss_window)
     for sig in ("u_hat1", "u_hat2"):
         if sig in data:
             out[f"rms_{sig}"] = rms(data[sig] - np.mean(data[sig]))
@@ -212,8 +309,8 @@ def metrics_2dof(data: dict[str, np.ndarray], *, ref: np.ndarray, targets: tuple
     for sig in ("q1", "q2"):
         out[f"rms_{sig}_V"] = rms(data[f"port.{sig}"])
         out[f"hf_{sig}_V"] = hf_rms(data[f"port.{sig}"], dt)
-    sat = np.maximum(data["amp1.saturated"], data["amp2.saturated"])
-    out["saturation_fraction"] = fraction_true(sat)
+    out["saturation_fraction"] = saturation_fraction([data["amp1.saturated"], data["amp2.saturated"]],
+                                                     [data["port.q1"], data["port.q2"]], v_s)
     out["diverged"] = diverged([e[:, 0], e[:, 1]])
     return out
 
@@ -224,11 +321,13 @@ def _tip(phi: np.ndarray, l: float) -> np.ndarray:
 
 
 def metrics_1dof(data: dict[str, np.ndarray], *, ref: np.ndarray, torque_ref: float, l: float,
-                 ss_window: float, ramp: tuple[float, float] | None, dt: float) -> dict[str, Any]:
+                 ss_window: float, ramp: tuple[float, float] | None, dt: float,
+                 v_s: float | None = None) -> dict[str, Any]:
     """Metrics of a 1-DOF (force control) run.
 
     ``ref`` is the tip-angle reference the law followed (``theta_l_ref``); in contact the steady
-    metrics are about the coupling torque ``Gamma_c`` against ``torque_ref``.
+    metrics are about the coupling torque ``Gamma_c`` against ``torque_ref``. ``v_s``: as in
+    `metrics_2dof`.
     """
     t = data["time"]
     th = data["plant.theta_l"]
@@ -254,6 +353,6 @@ def metrics_1dof(data: dict[str, np.ndarray], *, ref: np.ndarray, torque_ref: fl
     out["residual_vibration_Nm"] = residual_vibration(t, gam, ss_window)
     out["rms_q_V"] = rms(data["port.q"])
     out["hf_q_V"] = hf_rms(data["port.q"], dt)
-    out["saturation_fraction"] = fraction_true(data["amp.saturated"])
+    out["saturation_fraction"] = saturation_fraction([data["amp.saturated"]], [data["port.q"]], v_s)
     out["diverged"] = diverged([e])
     return out

@@ -22,6 +22,7 @@ value (a calibration/model mismatch, which is what a robustness study wants); us
 from __future__ import annotations
 
 import difflib
+import hashlib
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -175,8 +176,9 @@ PARAMETERS: dict[str, Parameter] = {p.name: p for p in [
     Parameter("move_start", "float", "s", "start of the rest-to-rest move", lo=0.0, hi=100.0),
     Parameter("move_duration", "float", "s", "duration of the rest-to-rest move", lo=0.05, hi=100.0),
     # -- strain-gauge disturbance (tip-angle units, paper 1 (25)) --------------------------------
-    Parameter("disturbance_gauge", "choice", "", "2-DOF gauge the disturbance is applied to", ("2dof",),
-              choices=("sg1", "sg2")),
+    Parameter("disturbance_gauge", "choice", "", "2-DOF gauge(s) the disturbance is applied to ('both': "
+              "the same offset / ramp on sg1 and sg2, independent noise)", ("2dof",),
+              choices=("sg1", "sg2", "both")),
     Parameter("offset", "float", "rad", "sensor offset (tip-angle units)", lo=-0.5, hi=0.5),
     Parameter("offset_time", "float", "s", "time of the offset step", lo=0.0, hi=1000.0),
     Parameter("ramp_slope", "float", "rad/s", "slope of the ramp drift (ramp_end = offset + slope "
@@ -351,12 +353,29 @@ _APPLY: dict[str, Callable[[Any, RunSetup, dict], None]] = {
 }
 
 
+def derive_seed(master: int, key: int | str) -> int:
+    """A seed derived from ``master`` and ``key``: the first 31 bits of sha256(``"master:key"``), >= 1."""
+    h = hashlib.sha256(f"{master}:{key}".encode()).digest()
+    return int.from_bytes(h[:4], "big") % (2**31 - 2) + 1
+
+
 def _apply_disturbance(s: RunSetup, p: dict[str, Any]) -> None:
-    g = s.gauge if s.robot == "2dof" else "sg"
     keys = ("offset", "offset_time", "ramp_slope", "ramp_start", "ramp_duration", "ramp_end", "noise_sigma",
             "noise_bandwidth", "disturbance_file", "disturbance_scale")
     if not any(k in p for k in keys):
         return
+    if s.robot != "2dof":
+        gauges = ("sg",)
+    elif s.gauge == "both":
+        gauges = ("sg1", "sg2")
+    else:
+        gauges = (s.gauge,)
+    for i, g in enumerate(gauges):
+        # the first gauge uses the run's seed; a second one an independent seed derived from it
+        _disturb_gauge(s, p, g, int(s.seed) if i == 0 else derive_seed(int(s.seed), g))
+
+
+def _disturb_gauge(s: RunSetup, p: dict[str, Any], g: str, seed: int) -> None:
     st = s.starts
     st[f"{g}.disturbance_unit"] = 1
     offset = float(p.get("offset", 0.0))
@@ -382,7 +401,7 @@ def _apply_disturbance(s: RunSetup, p: dict[str, Any]) -> None:
         st[f"{g}.noise_sigma"] = sigma
         if "noise_bandwidth" in p:
             st[f"{g}.noise_cutoff"] = float(p["noise_bandwidth"])
-        st[f"{g}.seed"] = int(s.seed)
+        st[f"{g}.seed"] = seed
     if "disturbance_file" in p:
         st[f"{g}.playback_file"] = str(p["disturbance_file"])
         st[f"{g}.playback_scale"] = float(p.get("disturbance_scale", 1.0))

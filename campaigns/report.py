@@ -4,7 +4,9 @@ Contents (each section only when the data allow it):
 
 * response plots like paper 1 Figs. 7 / 10 / 11 (tip angles vs. reference, u_hat1) and Fig. 13
   (q1 and u_hat1), or paper 2 Figs. 13-15 (tip / motor angle, coupling torque) for the 1-DOF robot,
-  from the saved time series of up to `MAX_RESPONSES` runs;
+  from the saved time series: one figure per scenario (combination of the swept parameters other
+  than the controller, first repeat), each comparing up to `MAX_RESPONSES` runs, for up to
+  `MAX_RESPONSE_GROUPS` scenarios (`response_groups`);
 * robustness maps: a metric over two swept parameters, one panel per controller (other swept
   parameters averaged);
 * distributions per controller: every run's value and the mean with a 95 % confidence interval
@@ -30,9 +32,11 @@ from campaigns.store import ResultsStore
 
 logger = logging.getLogger(__name__)
 
+#: Response figures: at most this many runs per figure and this many figures (scenarios).
 MAX_RESPONSES = 8
-METRICS_2DOF = ("ss_tip_error_rad", "ramp_end_error_phi1_rad", "iae", "overshoot_percent", "residual_vibration_rad",
-                "hf_u_hat1", "rms_q1_V")
+MAX_RESPONSE_GROUPS = 6
+METRICS_2DOF = ("ss_tip_error_rad", "ramp_end_error_phi1_rad", "iae", "overshoot_percent", "damping_ratio",
+                "residual_vibration_rad", "hf_u_hat1", "rms_q1_V")
 #: Preferred axes of the robustness maps (the first two swept ones are used).
 MAP_AXES = ("p.offset", "p.ramp_slope", "p.noise_sigma", "p.m_t", "p.kappa", "p.p", "p.env_K", "p.env_v")
 METRICS_1DOF = ("ss_force_error_Nm", "contact_detection_delay_s", "iae", "force_overshoot_percent", "rms_q_V")
@@ -71,17 +75,42 @@ def mean_ci(values: list[float], level: float = 0.95) -> tuple[float, float, flo
     return m, m - half, m + half
 
 
+def response_groups(rows: list[dict[str, Any]]) -> list[tuple[str, list[dict[str, Any]]]]:
+    """Runs to draw together: one group per combination of the swept parameters other than the
+    controller (first repeat only), so that each figure compares the controllers on one scenario
+    as the paper's figures do. At most `MAX_RESPONSE_GROUPS` groups of `MAX_RESPONSES` runs."""
+    first = [r for r in rows if int(_num(r.get("repeat", 0)) or 0) == 0] or rows
+    keys = swept_parameters(first)
+    groups: dict[tuple, list[dict[str, Any]]] = {}
+    for r in first:
+        groups.setdefault(tuple(repr(r.get(k)) for k in keys), []).append(r)
+    out = []
+    for values, members in list(groups.items())[:MAX_RESPONSE_GROUPS]:
+        title = ", ".join(f"{k[2:]} = {v}" for k, v in zip(keys, values))
+        out.append((title, members[:MAX_RESPONSES]))
+    return out
+
+
 def _responses(store: ResultsStore, rows: list[dict[str, Any]], out: Path) -> list[tuple[str, Path]]:
+    saved = [r for r in rows if (store.folder / "runs" / r["run_id"] / "run.json").is_file()]
+    groups = response_groups(saved)
+    figs: list[tuple[str, Path]] = []
+    for k, (title, members) in enumerate(groups):
+        suffix = f"_{k + 1}" if len(groups) > 1 else ""
+        figs += _response_figures(store, members, out, title, suffix)
+    return figs
+
+
+def _response_figures(store: ResultsStore, picked: list[dict[str, Any]], out: Path, scenario: str,
+                      suffix: str) -> list[tuple[str, Path]]:
     from cosim.recording import load_run  # noqa: PLC0415
 
     plt = _pyplot()
-    picked = [r for r in rows if (store.folder / "runs" / r["run_id"] / "run.json").is_file()][:MAX_RESPONSES]
-    if not picked:
-        return []
     robot = picked[0].get("p.robot")
     runs = [(r, load_run(store.folder / "runs" / r["run_id"])) for r in picked]
     figs = []
     label = lambda r: f"{r.get('p.controller')} [{r['run_id'][:6]}]"  # noqa: E731
+    where = f" -- {scenario}" if scenario else ""
     if robot == "2dof":
         fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 8))
         for r, res in runs:
@@ -98,8 +127,9 @@ def _responses(store: ResultsStore, rows: list[dict[str, Any]], out: Path) -> li
             ax.grid(True, lw=0.3)
         axes[0].legend(fontsize=7, loc="best")
         axes[-1].set_xlabel("t [s]")
-        axes[0].set_title("Tip response (paper 1 Figs. 7, 10, 11)")
-        figs.append(("Tip response (paper 1 Figs. 7, 10, 11)", _save(fig, out / "response_tip.png")))
+        caption = "Tip response (paper 1 Figs. 7, 10, 11)" + where
+        axes[0].set_title(caption, fontsize=9)
+        figs.append((caption, _save(fig, out / f"response_tip{suffix}.png")))
         fig, axes = plt.subplots(2, 1, sharex=True, figsize=(8, 6))
         for r, res in runs:
             axes[0].plot(res.time, res["port.q1"], lw=0.6, label=label(r))
@@ -109,8 +139,9 @@ def _responses(store: ResultsStore, rows: list[dict[str, Any]], out: Path) -> li
         axes[1].set_ylabel("u_hat1")
         axes[1].set_xlabel("t [s]")
         axes[0].legend(fontsize=7)
-        axes[0].set_title("Control and command signals (paper 1 Fig. 13)")
-        figs.append(("Control and command signals (paper 1 Fig. 13)", _save(fig, out / "response_commands.png")))
+        caption = "Control and command signals (paper 1 Fig. 13)" + where
+        axes[0].set_title(caption, fontsize=9)
+        figs.append((caption, _save(fig, out / f"response_commands{suffix}.png")))
     else:
         fig, axes = plt.subplots(2, 1, sharex=True, figsize=(8, 6))
         for r, res in runs:
@@ -121,8 +152,9 @@ def _responses(store: ResultsStore, rows: list[dict[str, Any]], out: Path) -> li
         axes[1].set_ylabel("Gamma_c [N m]")
         axes[1].set_xlabel("t [s]")
         axes[0].legend(fontsize=7)
-        axes[0].set_title("Tip angle and coupling torque (paper 2 Figs. 13-15)")
-        figs.append(("Tip angle and coupling torque (paper 2 Figs. 13-15)", _save(fig, out / "response_force.png")))
+        caption = "Tip angle and coupling torque (paper 2 Figs. 13-15)" + where
+        axes[0].set_title(caption, fontsize=9)
+        figs.append((caption, _save(fig, out / f"response_force{suffix}.png")))
     return figs
 
 

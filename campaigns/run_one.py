@@ -34,6 +34,8 @@ LAW_SIGNALS = {"2dof": ("u_hat1", "u_hat2", "phi1_ref", "phi2_ref"), "1dof": ("s
 RECORDED = {"2dof": ("plant.phi1", "plant.phi2", "amp1.saturated", "amp2.saturated"),
             "1dof": ("plant.theta_l", "plant.Gamma_c", "plant.F_contact", "plant.in_contact",
                      "plant.contact_count", "amp.saturated")}
+#: The MotorAmplifier FMU's default saturation [V] (its ``V_s`` start value when a system sets none).
+AMPLIFIER_DEFAULT_VS = 10.0
 #: Link length of the built-in plants [m] (FMU defaults; both papers: 0.505 m).
 LINK_LENGTH = 0.505
 
@@ -42,6 +44,24 @@ MAX_CACHED_MASTERS = 8
 _MASTERS: dict[tuple, Any] = {}
 #: Controller processes (lock-step links) kept per worker process, by law configuration.
 _PROCESS_PORTS: dict[tuple, Any] = {}
+
+
+def preload() -> None:
+    """Import what a run needs (fmpy, the master, the control laws and their design tools).
+
+    A fresh worker process otherwise pays these imports (about 2 s, mostly python-control and
+    scipy.signal) inside its first run; the executors call this once per worker when it starts
+    (local pool initializer, Dask ``client.run``), in parallel on all workers. FMUs are not opened
+    here: that happens on the first run of each system shape (`_master_for`).
+    """
+    import fmpy  # noqa: F401, PLC0415
+
+    import campaigns.metrics  # noqa: F401, PLC0415
+    import campaigns.verdicts  # noqa: F401, PLC0415
+    import controller.analysis.stability  # noqa: F401, PLC0415
+    import controller.registry  # noqa: F401, PLC0415
+    import cosim.builtin  # noqa: F401, PLC0415
+    import cosim.master  # noqa: F401, PLC0415
 
 
 def make_trajectory(setup: RunSetup) -> Any:
@@ -270,7 +290,7 @@ def execute_run(task: dict[str, Any]) -> dict[str, Any]:
         if error:
             row.update(status="failed", error=error)
         else:
-            row.update(compute_metrics(setup, data))
+            row.update(compute_metrics(setup, data, amplifier_limit(system)))
             row["status"] = "diverged" if row.get("diverged") else "ok"
             row["error"] = ""
         row.update(design_verdicts(setup, _env_of(setup)))
@@ -298,8 +318,22 @@ def _env_of(setup: RunSetup) -> tuple[float, float]:
     return env
 
 
-def compute_metrics(setup: RunSetup, data: dict[str, np.ndarray]) -> dict[str, Any]:
-    """Metrics of the run (`campaigns.metrics`) from its recorded columns and law signals."""
+def amplifier_limit(system: Any) -> float | None:
+    """The saturation ``V_s`` [V] of the system's amplifiers (start values, else the FMU default)."""
+    limits = []
+    for name in ("amp1", "amp2", "amp"):
+        comp = system.components.get(name)
+        if comp is not None:
+            limits.append(float(comp.start.get("V_s", AMPLIFIER_DEFAULT_VS)))
+    return min(limits) if limits else None
+
+
+def compute_metrics(setup: RunSetup, data: dict[str, np.ndarray], v_s: float | None = None) -> dict[str, Any]:
+    """Metrics of the run (`campaigns.metrics`) from its recorded columns and law signals.
+
+    ``v_s``: the amplifiers' saturation (`amplifier_limit`), so that commands the controller
+    clipped at the limit count as saturated.
+    """
     ss = setup.ss_window
     dt = setup.Ts
     tr = setup.trajectory
@@ -307,10 +341,10 @@ def compute_metrics(setup: RunSetup, data: dict[str, np.ndarray]) -> dict[str, A
     if setup.robot == "2dof":
         ref = np.column_stack([data["phi1_ref"], data["phi2_ref"]])
         return metrics_2dof(data, ref=ref, targets=((0.0, 0.0), (tr["target1"], tr["target2"])), move=move,
-                            l=LINK_LENGTH, ss_window=ss, ramp=setup.ramp, dt=dt)
+                            l=LINK_LENGTH, ss_window=ss, ramp=setup.ramp, dt=dt, v_s=v_s)
     torque_ref = float(setup.law.get("torque_ref", 0.1))
     return metrics_1dof(data, ref=data["theta_l_ref"], torque_ref=torque_ref, l=LINK_LENGTH, ss_window=ss,
-                        ramp=setup.ramp, dt=dt)
+                        ramp=setup.ramp, dt=dt, v_s=v_s)
 
 
 def _versions(meta: dict[str, Any]) -> dict[str, Any]:

@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from campaigns.errors import CampaignSpecError
-from campaigns.parameters import LAW_PREFIX, PARAMETERS, build_setup, check_value, lookup, suggest
+from campaigns.parameters import LAW_PREFIX, PARAMETERS, build_setup, check_value, derive_seed, lookup, suggest
 
 logger = logging.getLogger(__name__)
 
@@ -330,12 +330,6 @@ class CampaignSpec:
                     ids.add(rid)
                     out.append(Run(rid, len(out), r, params))
         return out
-
-
-def derive_seed(master: int, repeat: int) -> int:
-    """Noise seed of repeat ``repeat``: the first 31 bits of sha256(``"master:repeat"``), >= 1."""
-    h = hashlib.sha256(f"{master}:{repeat}".encode()).digest()
-    return int.from_bytes(h[:4], "big") % (2**31 - 2) + 1
 
 
 def canonical_json(obj: Any) -> str:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import statistics
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -33,6 +34,32 @@ def _by(rows: list[dict[str, Any]], key: str = "p.controller") -> dict[Any, dict
     return {r.get(key): r for r in rows}
 
 
+def _median_by(rows: list[dict[str, Any]], key: str = "p.controller") -> dict[Any, dict[str, Any]]:
+    """One row per ``key`` value: numeric columns are the median over its repeats (noise seeds).
+
+    ``status`` is ``ok`` only when every repeat is ok, and ``diverged`` is true when any repeat
+    diverged, so that a statement about typical figures is not decided by one noise realisation
+    while a failure in any of them still shows.
+    """
+    groups: dict[Any, list[dict[str, Any]]] = {}
+    for r in rows:
+        groups.setdefault(r.get(key), []).append(r)
+    out: dict[Any, dict[str, Any]] = {}
+    for name, group in groups.items():
+        merged = dict(group[0])
+        for col in merged:
+            if all(isinstance(r.get(col), (int, float)) and not isinstance(r.get(col), bool) for r in group):
+                finite = [v for v in (_get(r, col) for r in group) if not math.isnan(v)]
+                merged[col] = statistics.median(finite) if finite else math.nan
+        bad = [r for r in group if r.get("status") != "ok"]
+        merged["status"] = bad[0].get("status") if bad else "ok"
+        merged["error"] = bad[0].get("error", "") if bad else ""
+        merged["diverged"] = any(bool(r.get("diverged")) for r in group)
+        merged["repeats"] = len(group)
+        out[name] = merged
+    return out
+
+
 def _get(row: dict[str, Any] | None, key: str) -> float:
     if row is None:
         return math.nan
@@ -49,34 +76,63 @@ def _lt(a: float, b: float) -> bool:
 
 
 def paper1_fig7(rows: list[dict[str, Any]]) -> list[Statement]:
-    """Fig. 7: four controllers in free motion."""
-    r = _by(rows)
+    """Fig. 7: four controllers in free motion (swept over the move duration)."""
     names = ["foc", "ioc57", "ioc58", "ioc59"]
-    stable = {n: _stable(r.get(n)) for n in names}
-    out = [Statement(
-        "all four controllers (56)-(59) make the system asymptotically stable and remove the vibration "
-        "(run not diverged, residual vibration < 1e-3 rad)",
-        ", ".join(f"{n}: {r[n]['status'] if n in r else 'missing'}, residual "
-                  f"{_get(r.get(n), 'residual_vibration_rad'):.2e} rad" for n in names),
-        "Fig. 7: the four controllers make the system asymptotically stable",
-        all(stable.values()) and all(_get(r.get(n), "residual_vibration_rad") < 1e-3 for n in names))]
-    os_ = {n: _get(r.get(n), "overshoot_percent") for n in names}
-    ranked = sorted((v, n) for n, v in os_.items() if not math.isnan(v))
-    lowest = {n for _, n in ranked[:2]}
-    out.append(Statement("the lowest overshoot is given by FOC (56) and (59)",
-                         "overshoot: " + ", ".join(f"{n} {v:.3g} %" for n, v in os_.items()),
-                         "Fig. 7: lowest overshoot with (56) and (59)", lowest == {"foc", "ioc59"}))
-    out.append(Statement("FOC (56) is slightly more damped than (59) (smaller overshoot)",
-                         f"overshoot foc {os_['foc']:.3g} %, ioc59 {os_['ioc59']:.3g} %",
-                         "Fig. 7: (56) slightly more damped than (59)", _lt(os_["foc"], os_["ioc59"])))
-    st = {n: _get(r.get(n), "settling_time_s") for n in names}
-    fastest = {n for _, n in sorted((v, n) for n, v in st.items() if not math.isnan(v))[:2]}
-    out.append(Statement("the better-damped (56) and (59) (phase margin 70 deg vs 53 and 31 deg) settle fastest "
-                         "(2 % band after the move)",
-                         "settling time: " + ", ".join(f"{n} {v:.3g} s" for n, v in st.items()),
-                         "Fig. 7 / Sec. VI-C: (56) and (59) meet phi_m = 70 deg, (57) and (58) do not",
-                         fastest == {"foc", "ioc59"}))
-    return out
+    moves = sorted({_get(r, "p.move_duration") for r in rows if not math.isnan(_get(r, "p.move_duration"))})
+    if not moves:
+        moves = [math.nan]
+    at = {m: {r.get("p.controller"): r for r in rows if _get(r, "p.move_duration") == m or math.isnan(m)}
+          for m in moves}
+
+    def per_move(key: str, fmt: str) -> str:
+        return "; ".join(f"{m:g} s move: " + ", ".join(f"{n} {format(_get(at[m].get(n), key), fmt)}" for n in names)
+                         for m in moves)
+
+    every = [r for m in moves for r in at[m].values()]
+    # the overshoot is compared on the fastest move no controller saturates on (the paper's inner
+    # loop is tuned "to move the actuators as quick as possible without saturating" them)
+    clean = [m for m in moves if all(_get(x, "saturation_fraction") == 0.0 for x in at[m].values())]
+    m_os = clean[0] if clean else moves[-1]
+    fast = at[m_os]
+    os_fast = {n: _get(fast.get(n), "overshoot_percent") for n in names}
+    ranked = sorted((v, n) for n, v in os_fast.items() if not math.isnan(v))
+    zeta = {m: {n: _get(at[m].get(n), "damping_ratio") for n in names} for m in moves}
+    design = {n: _get(fast.get(n), "design_damping_ratio") for n in names}
+
+    def ordered(z: dict[str, float]) -> bool:   # (56) and (59) above (57), (57) above (58)
+        return (min(z["foc"], z["ioc59"]) > z["ioc57"] > z["ioc58"]) if not any(map(math.isnan, z.values())) \
+            else False
+
+    return [
+        Statement("all four controllers (56)-(59) make the system asymptotically stable and remove the vibration "
+                  "(no run diverged, residual vibration < 1e-3 rad in every run)",
+                  f"{sum(_stable(r) for r in every)}/{len(every)} runs stable; residual vibration "
+                  + per_move("residual_vibration_rad", ".1e") + " rad",
+                  "Fig. 7: the four controllers make the system asymptotically stable and remove the vibration",
+                  len(every) == len(names) * len(moves) and all(_stable(r) for r in every)
+                  and all(_get(r, "residual_vibration_rad") < 1e-3 for r in every)),
+        Statement(f"the lowest overshoot is given by FOC (56) and (59) (on the fastest move without saturation, "
+                  f"{m_os:g} s)",
+                  "overshoot " + ", ".join(f"{n} {v:.3g} %" for n, v in os_fast.items()),
+                  "Fig. 7: the lowest overshoot is provided by (56) and (59)",
+                  {n for _, n in ranked[:2]} == {"foc", "ioc59"}),
+        Statement("FOC (56) is slightly more damped than (59): larger damping ratio (logarithmic decrement of the "
+                  "tip error after the move) on every move",
+                  "damping ratio " + per_move("damping_ratio", ".3f"),
+                  "Fig. 7: FOC (56) provides slightly more damped responses than (59)",
+                  all(_lt(zeta[m]["ioc59"], zeta[m]["foc"]) for m in moves)),
+        Statement("the damping follows the phase margins (70 deg for (56), (59); 53 deg (57); 31 deg (58)): measured "
+                  "damping ratios of (56) and (59) above (57), above (58), on every move, as the design predicts "
+                  "(least-damped pole of the linearised loop with the inner-loop lag)",
+                  "design damping ratio " + ", ".join(f"{n} {v:.3f}" for n, v in design.items())
+                  + "; measured: see above",
+                  "Sec. VI-D: the lowest overshoot of (56) and (59) is due to their bigger phase margins",
+                  ordered(design) and all(ordered(zeta[m]) for m in moves)),
+        Statement("information: overshoot and saturated fraction on every move (the overshoot order changes with "
+                  "the speed of the move, the damping order does not)",
+                  per_move("overshoot_percent", ".3g") + " (%); saturated " + per_move("saturation_fraction", ".2g"),
+                  "-", None),
+    ]
 
 
 def paper1_fig10(rows: list[dict[str, Any]]) -> list[Statement]:
@@ -132,28 +188,53 @@ def paper1_fig11(rows: list[dict[str, Any]]) -> list[Statement]:
 
 
 def paper1_experiment(rows: list[dict[str, Any]]) -> list[Statement]:
-    """Figs. 12-13: friction + noise + offset."""
-    r = _by(rows)
+    """Figs. 12-13: friction + noise + offset on both gauges (medians over the noise repeats)."""
+    r = _median_by(rows)
     foc, c57, pd, mo = (r.get(n) for n in ("foc", "ioc57", "pd65", "motor-only"))
     e_foc, e_pd = _get(foc, "ss_tip_error_rad"), _get(pd, "ss_tip_error_rad")
-    e_pd1 = abs(_get(pd, "ss_error_phi1_rad"))
-    v_foc, v_pd, v_mo = (_get(x, "residual_vibration_rad") for x in (foc, pd, mo))
+    e_pd1, e_pd2 = abs(_get(pd, "ss_error_phi1_rad")), abs(_get(pd, "ss_error_phi2_rad"))
+    mm_pd = _get(pd, "ss_tip_error_mm")
+    v_foc, v_57, v_pd, v_mo = (_get(x, "residual_vibration_rad") for x in (foc, c57, pd, mo))
+    g57, gfoc = _get(c57, "vibration_growth_phi2"), _get(foc, "vibration_growth_phi2")
+    mm1, mm2 = _get(foc, "residual_vibration_phi1_mm"), _get(foc, "residual_vibration_phi2_mm")
+    sat = {n: _get(r.get(n), "saturation_fraction") for n in ("foc", "ioc57", "pd65")}
+    hf = {n: _get(r.get(n), "hf_q1_V") for n in ("foc", "ioc57", "pd65")}
     return [
         Statement("FOC removes the steady tip error due to the sensor offset (< 1e-3 rad)",
                   f"foc {e_foc:.2e} rad ({_get(foc, 'ss_tip_error_mm'):.2f} mm)",
                   "Fig. 12: the FOC effectively removes the steady-state error due to the offset", e_foc < 1e-3),
-        Statement("PD (65) keeps a steady tip error of the order of 6e-3 rad (between 3e-3 and 1.2e-2 rad)",
-                  f"PD (65): steady tip error {e_pd1:.2e} rad (azimuth), {_get(pd, 'ss_tip_error_mm'):.2f} mm",
-                  "PD (65): 6e-3 rad in each component, 5 mm at the tip", 3e-3 < e_pd1 < 1.2e-2),
+        Statement("PD (65) keeps a steady tip error of 6e-3 rad in each component and 5 mm at the tip (all "
+                  "three within 30 %)",
+                  f"PD (65): {e_pd1:.2e} rad (azimuth), {e_pd2:.2e} rad (attitude), {mm_pd:.2f} mm at the tip",
+                  "PD (65): 6e-3 rad in each of its components, 5 mm at the tip",
+                  all(abs(x - 6e-3) < 0.3 * 6e-3 for x in (e_pd1, e_pd2)) and abs(mm_pd - 5.0) < 0.3 * 5.0),
         Statement("FOC's steady error is much smaller than PD's (5x)", f"foc {e_foc:.2e}, pd65 {e_pd:.2e} rad",
                   "the IOC (65) does not remove the offset error", _lt(5 * e_foc, e_pd)),
-        Statement("(57) does not remove the vibration and becomes unstable (diverged / law gave up)",
-                  f"(57): status {c57.get('status') if c57 else 'missing'} {(c57 or {}).get('error', '')[:90]}",
-                  "Fig. 12: controller (57) is not able to remove vibrations and the system becomes unstable",
-                  bool(c57) and (c57.get("status") == "diverged" or bool(c57.get("diverged")))),
-        Statement("motor-only control leaves the link vibrating (residual vibration > 10x FOC's)",
+        Statement("(57) does not remove the vibration (residual vibration > 5x FOC's) and becomes unstable: its "
+                  "attitude vibration keeps growing (> 2x over the second half of the run after the move), FOC's "
+                  "does not (< 1.5x)",
+                  f"residual vibration (57) {v_57:.2e} rad, foc {v_foc:.2e} rad; phi2 vibration growth (57) "
+                  f"{g57:.2f}x, foc {gfoc:.2f}x; (57) status {c57.get('status') if c57 else 'missing'}",
+                  "Fig. 12: (57) is not able to remove vibrations and the system becomes unstable (the amplitude "
+                  "of phi2 is gradually increasing)",
+                  _lt(5 * v_foc, v_57) and _lt(2.0, g57) and _lt(gfoc, 1.5)),
+        Statement("the noise effect is much higher with (57) (RMS of q1 above 20 Hz > 3x FOC's and PD's) and (57) "
+                  "saturates the motors, FOC and PD (65) do not",
+                  "hf q1: " + ", ".join(f"{n} {v:.3f} V" for n, v in hf.items()) + "; saturated fraction: "
+                  + ", ".join(f"{n} {v:.3g}" for n, v in sat.items()),
+                  "Fig. 13 / Sec. VI-G: the effect of high-frequency noise is much higher in (57); its signal "
+                  "surpasses the saturation limit of the motor",
+                  _lt(3 * max(hf["foc"], hf["pd65"]), hf["ioc57"]) and _lt(0.0, sat["ioc57"])
+                  and sat["foc"] == 0.0 and sat["pd65"] == 0.0),
+        Statement("motor-only control leaves the link vibrating (residual vibration > 5x FOC's and PD's)",
                   f"residual vibration: motor-only {v_mo:.2e}, foc {v_foc:.2e}, pd65 {v_pd:.2e} rad",
-                  "Figs. 12-13: (56) and (65) remove the vibration, motor-only does not", _lt(10 * v_foc, v_mo)),
+                  "Figs. 12-13: (56) and (65) remove the vibration (motor control alone does not)",
+                  _lt(5 * max(v_foc, v_pd), v_mo)),
+        Statement("FOC leaves a little residual vibration caused by the motor friction, smaller in phi2 than in "
+                  "phi1 (motor 2 has less Coulomb friction)",
+                  f"foc residual vibration at the tip: phi1 {mm1:.2f} mm, phi2 {mm2:.2f} mm",
+                  "Sec. VI-G: residual vibration 2 mm at the tip in phi1, 0.2 mm in phi2",
+                  _lt(mm2, mm1)),
     ]
 
 

@@ -2,7 +2,9 @@
 
 * 2-DOF (paper 1): the largest real part of the eigenvalues of Xi (24) for the outer controller
   actually realised (`controller.analysis.stability.xi_eigenvalues`), at the run's target attitude
-  ``phi2*`` (``D_c0 = omega^2(phi2*) I``). ``hpf`` and ``motor-only`` have no ``C'(s)``: NaN.
+  ``phi2*`` (``D_c0 = omega^2(phi2*) I``), and the damping ratio of the least-damped closed-loop
+  pole pair of the linearised loop (52) with the inner-loop lag (``design_damping_ratio``, to set
+  beside the measured ``damping_ratio``). ``hpf`` and ``motor-only`` have no ``C'(s)``: NaN.
 * 1-DOF (paper 2): the quadratic-stability verdict of the switching free/contact system for the
   box ``[0, K] x [0, v]`` of the run's environment (Theorem 2 on a grid,
   `controller.analysis.switching.quadratic_stability_region`), the closed-loop stability of the
@@ -62,18 +64,21 @@ def outer_design(name: str, law: tuple, phi20: float) -> Any:
 
 @functools.lru_cache(maxsize=256)
 def _xi_verdict(name: str, law: tuple, Ts: float, phi20: float) -> tuple:
-    from controller.analysis.stability import xi_eigenvalues  # noqa: PLC0415
+    from controller.analysis.stability import dominant_damping_ratio, xi_eigenvalues  # noqa: PLC0415
 
     if name in ("hpf", "motor-only"):
-        return (("xi_max_real", math.nan), ("xi_stable", None), ("verdict_note", f"{name}: no C'(s), no Xi (24)"))
+        return (("xi_max_real", math.nan), ("xi_stable", None), ("design_damping_ratio", math.nan),
+                ("verdict_note", f"{name}: no C'(s), no Xi (24)"))
     try:
         design = outer_design(name, law, phi20)
         check = xi_eigenvalues(design.c_prime, design.w2)
+        zeta = dominant_damping_ratio(design.c_prime, design.w2, design.eps)
     except Exception as exc:  # noqa: BLE001 (a verdict must never stop a campaign)
         logger.warning("Xi verdict of %s failed: %s", name, exc)
-        return (("xi_max_real", math.nan), ("xi_stable", None), ("verdict_note", f"Xi failed: {exc}"))
+        return (("xi_max_real", math.nan), ("xi_stable", None), ("design_damping_ratio", math.nan),
+                ("verdict_note", f"Xi failed: {exc}"))
     return (("xi_max_real", float(check.max_real_part)), ("xi_stable", bool(check.stable)),
-            ("verdict_note", "; ".join(check.notes)))
+            ("design_damping_ratio", zeta), ("verdict_note", "; ".join(check.notes)))
 
 
 @functools.lru_cache(maxsize=32)

@@ -21,8 +21,8 @@ allowed ones.
 
 Defaults worth knowing:
 
-* ``V_s``: 10 V for the 2-DOF robot (paper 1 gives no saturation: assumption), 1.2 V for the 1-DOF
-  robot (paper 2 Table 2).
+* ``V_s``: 1.2 V for both robots (paper 2 Table 2; paper 1 gives no saturation, and its motor sets
+  are the same PMA-5A units: see `controller.laws.robots`).
 * 2-DOF ``D_c0 = w^2(phi20*) I`` is computed by (45) from the robot model (``Ka``, ``Kg``), not the
   rounded constants of (55), so the offset-rejection condition (39) holds for the modelled robot.
   ``C'(s)`` (`controller.design.outer.design_outer`, the FOC realised by ``realisation``) is
@@ -76,6 +76,7 @@ _PARAMS_2DOF: dict[str, Any] = {
     "prewarp": True,        # Tustin pre-warped at w_c
     "tau_d": None,          # ioc57 dirty-derivative time constant [s] (default Ts)
     "velocity_tau": 0.01,   # tip-rate filtered derivative [s]
+    "linearisation_angle": "estimate",  # tip angle in mu^-1 of (16): estimate (derivation) or reference (as printed)
     "lambda_pos": None,     # hpf: lambda1,2 (default w_c^2 cos phi_m)
     "lambda_vel": None,     # hpf: lambda3,4 (default w_c sin phi_m)
 }
@@ -208,7 +209,8 @@ def _make_2dof(name: str, r: Robot2Dof, prm: dict[str, Any], Ts: float,
     p = float(prm["p"])
     inner = (design_inner_loop(r.J1, r.v1, r.gain1, p), design_inner_loop(r.J2, r.v2, r.gain2, p))
     common = dict(robot=r, trajectory=traj, inner=inner, sample_time=Ts,
-                  velocity_tau=float(prm["velocity_tau"]), name=name)
+                  velocity_tau=float(prm["velocity_tau"]),
+                  linearisation_angle=str(prm["linearisation_angle"]), name=name)
     if name == "motor-only":
         return Nested2DofLaw(**common)
     w_c = float(prm["w_c"])

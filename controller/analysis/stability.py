@@ -15,6 +15,7 @@ way and says so in `XiCheck.notes`.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import control
@@ -124,6 +125,21 @@ def closed_loop_poles(c_prime: control.TransferFunction, w2: float, eps: float) 
     den = np.asarray(c_prime.den[0][0], dtype=float)
     poly = np.polyadd(np.polymul(np.polymul([1.0, 0.0, w2], np.polymul([eps, 1.0], [eps, 1.0])), den), num)
     return np.roots(np.trim_zeros(poly, "f"))
+
+
+def dominant_damping_ratio(c_prime: control.TransferFunction, w2: float, eps: float) -> float:
+    """Damping ratio ``-Re(p) / |p|`` of the least-damped oscillatory pole of `closed_loop_poles`.
+
+    The decay per period of the slowest-decaying oscillation of the linearised loop (52) (the
+    damping the phase margin is tuned for); NaN when the loop has no complex poles. Paper 1 tuned
+    (56) and (59) to phi_m = 70 deg and (57), (58) to less: their dominant damping ratios are
+    ordered the same way.
+    """
+    poles = closed_loop_poles(c_prime, w2, eps)
+    osc = poles[np.abs(poles.imag) > 1e-9 * np.maximum(1.0, np.abs(poles))]
+    if osc.size == 0:
+        return math.nan
+    return float(np.min(-osc.real / np.abs(osc)))
 
 
 def linear_eps_bound(c_prime: control.TransferFunction, w2: float, eps_max: float = 1.0) -> float:

@@ -122,6 +122,7 @@ class Nested2DofLaw:
         static_gains: StaticGains | None = None,
         torque_highpass: tuple[Sequence[float], Sequence[float]] | None = None,
         velocity_tau: float = 0.01,
+        linearisation_angle: str = "estimate",
         name: str = "nested-2dof",
     ) -> None:
         if outer is not None and static_gains is not None:
@@ -134,6 +135,10 @@ class Nested2DofLaw:
             raise ControlLawError(f"need two inner-loop designs (motor 1, motor 2), got {len(inner)}")
         if not sample_time > 0.0:
             raise ControlLawError(f"sample_time = {sample_time!r} s, it must be > 0")
+        if linearisation_angle not in ("estimate", "reference"):
+            raise ControlLawError(f"linearisation_angle = {linearisation_angle!r}: choose 'estimate' (the "
+                                  "derivation (23), (74)) or 'reference' ((16) as printed)")
+        self._mu_at_ref = linearisation_angle == "reference"
         self.name = name
         self.robot = robot
         self.sample_time = float(sample_time)
@@ -253,8 +258,12 @@ class Nested2DofLaw:
             p1 = 2.0 * (s2 / c2) * dph1 * dph2
             p2 = -self._Kg * c2 - s2 * c2 * dph1 * dph1
             Ka = self._Ka
+            if self._mu_at_ref:
+                a1, a2 = float(ref[0, 0]), float(ref[0, 1])
+            else:
+                a1, a2 = ph1, ph2
             u1, u2 = mu_inverse(
-                (float(ref[2, 0]) - v1 - p1) / Ka, (float(ref[2, 1]) - v2 - p2) / Ka, ph1, ph2
+                (float(ref[2, 0]) - v1 - p1) / Ka, (float(ref[2, 1]) - v2 - p2) / Ka, a1, a2
             )
             self._v1 = v1
             self._v2 = v2

@@ -5,8 +5,11 @@ so model-mismatch studies override these by keyword in `controller.registry.make
 
 Sources
 -------
-* `Robot2Dof`: paper 1, Table I (motors) and Table II (link). Paper 1 gives no amplifier saturation,
-  so ``V_s`` defaults to 10 V (an assumption of this package, documented here and in the registry).
+* `Robot2Dof`: paper 1, Table I (motors) and Table II (link). Paper 1 gives no amplifier saturation;
+  ``V_s`` = 1.2 V is paper 2's Table 2 value for the same PMA-5A motor sets (same J = 6.2e-3 kg m^2,
+  v = 30.4e-3 N m s, n = 100, Coulomb friction 0.4-0.48 V), the lab's own rig. With it, (57)'s
+  noisy command reaches the limit in the Sec. VI-G experiment, as the paper reports, while FOC and
+  PD (65) stay below it.
 * `Robot1Dof`: paper 2, Tables 1 and 2 and identification (69). The link damping ``v0`` comes from
   (69): ``v0 / m = 0.6 1/s``. The link-side torque per volt is taken as ``n K_m = 0.3 N m/V`` (the
   value Table 4's inner-loop coefficients imply with ``J = 6.18e-3``: ``a0 gain / J = p^4``); Table 2's
@@ -34,7 +37,7 @@ class Robot2Dof:
     gain1, gain2 : float
         Link-side torque per amplifier volt ``n_i K_mi`` [N m/V].
     V_s : float
-        Amplifier saturation [V] (paper 1 gives none: 10 V assumed).
+        Amplifier saturation [V] (paper 1 gives none: paper 2 Table 2's 1.2 V for the same motors).
     """
 
     l: float = 0.505
@@ -47,7 +50,7 @@ class Robot2Dof:
     v2: float = 28.5e-3
     gain1: float = 100 * 0.003
     gain2: float = 100 * 0.003
-    V_s: float = 10.0
+    V_s: float = 1.2
 
     @property
     def Ka(self) -> float:

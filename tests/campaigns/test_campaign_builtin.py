@@ -4,8 +4,10 @@ The statements are computed by campaigns.summaries from the measured rows. Where
 disagrees with a paper statement, the statement is not asserted here and the disagreement is
 documented in docs/campaigns.md ("Known disagreements"):
 
-* paper1-fig7 #1, #2: the overshoot ranking of Fig. 7 ((56) and (59) lowest; (56) below (59));
-* paper1-experiment #3: (57) stays stable with our noise model (the paper's experiment diverges).
+* paper1-fig7 #1: the overshoot ranking of Fig. 7 ((56) and (59) lowest) depends on the speed of
+  the move, which the paper does not give; it does not hold on the fastest move that keeps the
+  1.2 V amplifiers out of saturation (the damping statements #2, #3 hold on every move);
+* paper1-experiment #6: FOC's residual vibration is not smaller in phi2 than in phi1.
 """
 
 from __future__ import annotations
@@ -18,10 +20,10 @@ from campaigns.runner import run_campaign
 from campaigns.summaries import summarise
 
 HOLDING = {
-    "paper1-fig7": [0, 3],
+    "paper1-fig7": [0, 2, 3],
     "paper1-fig10": [0, 1, 2, 3],
     "paper1-fig11": [0, 1, 2],
-    "paper1-experiment": [0, 1, 2, 4],
+    "paper1-experiment": [0, 1, 2, 3, 4, 5],
     "paper2-force": [0, 1, 2, 3],
     "robustness-map": [0, 1],
 }

@@ -30,10 +30,27 @@ def test_run_json_then_report(tmp_path, capsys):
     page = out / "report" / "report.html"
     assert capsys.readouterr().out.strip() == str(page)
     html = page.read_text()
-    for png in ("response_tip.png", "response_commands.png", "map_ss_tip_error_rad.png", "distributions.png",
-                "sensitivities.png", "nyquist.png"):
+    # one response figure per scenario (offset x noise), comparing the two controllers
+    scenarios = [f"response_tip_{k}.png" for k in range(1, 5)] + [f"response_commands_{k}.png" for k in range(1, 5)]
+    for png in (*scenarios, "map_ss_tip_error_rad.png", "distributions.png", "sensitivities.png", "nyquist.png"):
         assert (out / "report" / png).stat().st_size > 1000, png
         assert png in html
+    assert not (out / "report" / "response_tip_5.png").exists()
+    assert "offset = 0.01, noise_sigma = 0.0005" in html or "noise_sigma = 0.0005, offset = 0.01" in html
+
+
+def test_response_groups_compare_controllers_per_scenario():
+    from campaigns.report import MAX_RESPONSE_GROUPS, MAX_RESPONSES, response_groups
+
+    rows = [{"run_id": f"{c}{m}{r}", "repeat": r, "p.controller": c, "p.move_duration": m, "p.seed": r}
+            for c in ("foc", "ioc57", "ioc59") for m in (0.2, 0.3) for r in (0, 1)]
+    groups = response_groups(rows)
+    assert [t for t, _ in groups] == ["move_duration = 0.2", "move_duration = 0.3"]
+    assert all(sorted(x["p.controller"] for x in g) == ["foc", "ioc57", "ioc59"] and
+               all(x["repeat"] == 0 for x in g) for _, g in groups)
+    many = [{"run_id": str(i), "p.controller": "foc", "p.offset": i % 10, "p.noise_sigma": i} for i in range(100)]
+    groups = response_groups(many)
+    assert len(groups) == MAX_RESPONSE_GROUPS and all(len(g) <= MAX_RESPONSES for _, g in groups)
 
 
 def test_list_and_clean_errors(tmp_path, capsys, caplog):

@@ -115,3 +115,42 @@ def test_metrics_1dof_on_a_synthetic_contact():
     assert m["contact_detection_delay_s"] == pytest.approx(0.03, abs=DT / 2)
     assert m["rebounds"] == 0.0
     assert m["contact_time_s"] == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("zeta", [0.05, 0.15, 0.3, 0.5])
+def test_damping_ratio_of_a_damped_oscillation(zeta):
+    wn = 14.0
+    wd = wn * math.sqrt(1 - zeta**2)
+    t0 = 1.0
+    e = np.where(T >= t0, 0.02 * np.exp(-zeta * wn * (T - t0)) * np.cos(wd * (T - t0)), 0.0)
+    assert M.damping_ratio(T, e, t0) == pytest.approx(zeta, abs=0.01)
+    # a small offset ripple below the floor changes nothing; pure noise-free decay into the floor stops the fit
+    assert M.damping_ratio(T, e + 1e-7 * np.sin(500 * T), t0) == pytest.approx(zeta, abs=0.01)
+
+
+def test_damping_ratio_sign_and_missing_oscillation():
+    wn = 14.0
+    growing = 1e-4 * np.exp(0.05 * wn * T) * np.cos(wn * T)
+    assert M.damping_ratio(T, growing, 0.5) == pytest.approx(-0.05, abs=0.01)
+    assert math.isnan(M.damping_ratio(T, np.exp(-T), 0.0))            # no oscillation
+    assert math.isnan(M.damping_ratio(T, np.zeros_like(T), 0.0))      # nothing above the floor
+    assert M.extrema(np.array([0.0, 1.0, 1.0, 0.0, -1.0, 0.0])).tolist() == [1, 4]
+
+
+def test_vibration_growth_of_growing_stationary_and_decaying_vibrations():
+    w = 2 * np.pi * 2.3
+    # amplitude 1e-3 exp(a t): the ratio over the second half of [2, 10] s, windows 1 s apart
+    # by (10 - 0.5) - 6 = 3.5 s, is about exp(3.5 a)
+    for a in (0.2, 0.0, -0.2):
+        x = 1e-3 * np.exp(a * T) * np.sin(w * T)
+        assert M.vibration_growth(T, x, 2.0, 1.0) == pytest.approx(math.exp(3.5 * a), rel=0.1)
+    assert math.isnan(M.vibration_growth(T, np.sin(w * T), 9.0, 1.0))   # windows overlap
+    assert math.isnan(M.vibration_growth(T, np.where(T > 8, np.sin(w * T), 0.0), 2.0, 1.0))  # flat early window
+
+
+def test_saturation_counts_commands_clipped_by_the_controller():
+    flags = (T < 1.0).astype(float)
+    q = np.where((T >= 2.0) & (T < 2.5), -1.2, 0.3)            # held at -V_s by the law for 0.5 s
+    assert M.saturation_fraction([flags], [q], None) == pytest.approx(1000 / T.size)
+    assert M.saturation_fraction([flags], [q], 1.2) == pytest.approx(1500 / T.size)
+    assert M.saturation_fraction([np.zeros_like(T)], [q], 5.0) == 0.0

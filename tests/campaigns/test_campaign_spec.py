@@ -148,3 +148,16 @@ def test_law_overrides_can_be_sampled():
     assert len(vals) == 3 and all(60.0 <= v <= 70.0 for v in vals)
     with pytest.raises(CampaignSpecError, match="two numbers"):
         spec(sample={"n": 3, "ranges": {"law.realisation": ["a", "b"]}})
+
+
+def test_a_disturbance_on_both_gauges_has_independent_noise():
+    s = build_setup({"robot": "2dof", "disturbance_gauge": "both", "offset": 0.0034, "noise_sigma": 5e-4,
+                     "seed": 5})
+    st = s.starts
+    for g in ("sg1", "sg2"):
+        assert st[f"{g}.offset"] == 0.0034 and st[f"{g}.noise_sigma"] == 5e-4 and st[f"{g}.noise_type"] == 1
+    assert st["sg1.seed"] == 5 and st["sg2.seed"] not in (5, 0)
+    assert build_setup({"robot": "2dof", "disturbance_gauge": "sg2", "offset": 0.001, "noise_sigma": 1e-4,
+                        "seed": 5}).starts["sg2.seed"] == 5
+    with pytest.raises(CampaignSpecError, match="disturbance_gauge.*'both'"):
+        build_setup({"robot": "2dof", "disturbance_gauge": "all", "offset": 0.001})

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controller.analysis.stability import closed_loop_poles, linear_eps_bound, xi_eigenvalues, xi_matrix
+from controller.analysis.stability import (closed_loop_poles, dominant_damping_ratio, linear_eps_bound, xi_eigenvalues,
+                                          xi_matrix)
 from controller.design.outer import design_outer
 
 
@@ -52,3 +53,20 @@ def test_eps_bounds_relative_to_table_iii() -> None:
     assert min(got.values()) > 1 / 60
     d = design_outer("ioc58")
     assert np.max(closed_loop_poles(d.c_prime, d.w2, 1.05 * got["ioc58"]).real) > 0
+
+
+def test_dominant_damping_ratio_of_a_second_order_loop() -> None:
+    import control
+
+    K, w2 = 10.0, 215.0
+    # C'(s) = K s, no inner-loop lag: s^2 + K s + w2, zeta = K / (2 sqrt(w2))
+    assert dominant_damping_ratio(control.tf([K, 0.0], [1.0]), w2, 0.0) == pytest.approx(K / (2 * np.sqrt(w2)))
+    # overdamped: no oscillatory pole
+    assert np.isnan(dominant_damping_ratio(control.tf([40.0, 0.0], [1.0]), w2, 0.0))
+
+
+def test_dominant_damping_follows_the_phase_margins() -> None:
+    """(56) and (59) are tuned to 70 deg, (57) has 53 deg and (58) 31 deg: the damping is ordered alike."""
+    z = {n: dominant_damping_ratio(design_outer(n).c_prime, design_outer(n).w2, 1 / 60)
+         for n in ("foc", "ioc57", "ioc58", "ioc59")}
+    assert min(z["foc"], z["ioc59"]) > z["ioc57"] > z["ioc58"] > 0

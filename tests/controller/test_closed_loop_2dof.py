@@ -162,3 +162,23 @@ def test_controller_is_retuned_for_each_target_attitude() -> None:
     for a, b in ((3.0, 4.0), (6.5, 8.0)):
         w = window(res, a, b)
         assert np.max(np.abs(err[w])) < 1e-4, f"tip error at rest in [{a}, {b}] s"
+
+
+def test_linearisation_at_the_reference_angle_as_printed_loses_the_damping() -> None:
+    """(16) as printed evaluates mu^-1 at phi*; the derivation ((68)-(70), (74)) at phi. At phi* the
+    residual term dmu/dphi (phi - phi*) adds a stiffness ~Ka that moves the link mode onto w_c: the
+    response after a fast move rings far longer than with the estimate (our default)."""
+    from controller.trajectory import RestToRestTrajectory
+
+    traj = RestToRestTrajectory((0.0, 0.0), [((0.3, math.pi / 8), 0.5, 0.3)])
+    res_e, _, err_e = run("foc", 3.0, trajectory=traj)
+    res_r, _, err_r = run("foc", 3.0, trajectory=traj, linearisation_angle="reference")
+    late = window(res_e, 1.8, 3.0)
+    assert np.max(np.abs(err_r[late])) > 10 * np.max(np.abs(err_e[late]))
+
+
+def test_linearisation_angle_is_checked() -> None:
+    from controller.errors import ControllerError
+
+    with pytest.raises(ControllerError, match="linearisation_angle = 'phi'.*'estimate'.*'reference'"):
+        make_law("foc", linearisation_angle="phi")
