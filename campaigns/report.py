@@ -8,7 +8,8 @@ Contents (each section only when the data allow it):
   than the controller, first repeat), each comparing up to `MAX_RESPONSES` runs, for up to
   `MAX_RESPONSE_GROUPS` scenarios (`response_groups`);
 * robustness maps: a metric over two swept parameters, one panel per controller (other swept
-  parameters averaged);
+  parameters averaged); with a single numeric swept parameter, every main metric against it,
+  one line per controller (`_curves`);
 * distributions per controller: every run's value and the mean with a 95 % confidence interval
   (Student t) for the main metrics;
 * sensitivity functions (60)-(61) and Nyquist plots of the slow loop (52) of the paper-1
@@ -209,6 +210,42 @@ def _maps(rows: list[dict[str, Any]], out: Path, metric: str) -> list[tuple[str,
     return [(f"Robustness map of {metric} over {px[2:]} x {py[2:]}", _save(fig, out / f"map_{metric}.png"))]
 
 
+def _curves(rows: list[dict[str, Any]], out: Path, metrics: tuple[str, ...]) -> list[tuple[str, Path]]:
+    """With exactly one numeric swept parameter: each metric against it, one line per controller
+    (mean over the other swept values and the repeats; diverged/failed runs left out)."""
+    swept = [k for k in swept_parameters(rows) if all(not math.isnan(_num(r.get(k))) for r in rows)]
+    if len(swept) != 1:
+        return []
+    px = swept[0]
+    xs = sorted({_num(r[px]) for r in rows})
+    metrics = tuple(m for m in metrics if any(not math.isnan(_num(r.get(m))) for r in rows))
+    if not metrics:
+        return []
+    by_ctrl: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    for r in rows:
+        by_ctrl[str(r.get("p.controller"))].append(r)
+    plt = _pyplot()
+    cols = min(4, len(metrics))
+    nrows = math.ceil(len(metrics) / cols)
+    fig, axes = plt.subplots(nrows, cols, figsize=(3.6 * cols, 3.0 * nrows), squeeze=False)
+    for ax, metric in zip(axes.flat, metrics):
+        for name, rs in sorted(by_ctrl.items()):
+            ys = []
+            for x in xs:
+                vals = [_num(r.get(metric)) for r in rs if _num(r[px]) == x and r.get("status") == "ok"]
+                vals = [v for v in vals if not math.isnan(v)]
+                ys.append(float(np.mean(vals)) if vals else math.nan)
+            ax.plot(xs, ys, "o-", ms=3, lw=1, label=name)
+        ax.set_xlabel(px[2:], fontsize=8)
+        ax.set_ylabel(metric, fontsize=8)
+        ax.grid(True, lw=0.3)
+    for ax in list(axes.flat)[len(metrics):]:
+        ax.axis("off")
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle(f"Metrics against {px[2:]} (mean over repeats)", fontsize=9)
+    return [(f"Metrics against {px[2:]}, per controller", _save(fig, out / f"curves_{px[2:]}.png"))]
+
+
 def _distributions(rows: list[dict[str, Any]], out: Path, metrics: tuple[str, ...]) -> tuple[list, str]:
     by_ctrl: dict[str, list[dict[str, Any]]] = defaultdict(list)
     for r in rows:
@@ -313,8 +350,8 @@ def write_report(results: str | Path, out_dir: str | Path | None = None) -> Path
     ok = [r for r in rows if r.get("status") == "ok"]
     sections: list[tuple[str, list[tuple[str, Path]], str]] = []
     sections.append(("Responses", _responses(store, ok or rows, out), ""))
-    sections.append(("Robustness maps", _maps(rows, out, metrics[0]) + (_maps(rows, out, metrics[1])
-                                                                        if robot == "2dof" else []), ""))
+    maps = _maps(rows, out, metrics[0]) + (_maps(rows, out, metrics[1]) if robot == "2dof" else [])
+    sections.append(("Robustness maps", maps + _curves(rows, out, metrics), ""))
     dist, table = _distributions(rows, out, metrics)
     sections.append(("Distributions", dist, table))
     try:

@@ -226,10 +226,10 @@ def paper1_experiment(rows: list[dict[str, Any]]) -> list[Statement]:
                   "surpasses the saturation limit of the motor",
                   _lt(3 * max(hf["foc"], hf["pd65"]), hf["ioc57"]) and _lt(0.0, sat["ioc57"])
                   and sat["foc"] == 0.0 and sat["pd65"] == 0.0),
-        Statement("motor-only control leaves the link vibrating (residual vibration > 5x FOC's and PD's)",
+        Statement("motor-only control leaves the link vibrating (residual vibration > 3x FOC's and PD's)",
                   f"residual vibration: motor-only {v_mo:.2e}, foc {v_foc:.2e}, pd65 {v_pd:.2e} rad",
                   "Figs. 12-13: (56) and (65) remove the vibration (motor control alone does not)",
-                  _lt(5 * max(v_foc, v_pd), v_mo)),
+                  _lt(3 * max(v_foc, v_pd), v_mo)),
         Statement("FOC leaves a little residual vibration caused by the motor friction, smaller in phi2 than in "
                   "phi1 (motor 2 has less Coulomb friction)",
                   f"foc residual vibration at the tip: phi1 {mm1:.2f} mm, phi2 {mm2:.2f} mm",

@@ -38,28 +38,14 @@ def design_verdicts(setup: RunSetup, env: tuple[float, float] = (0.0, 0.0)) -> d
 
 @functools.lru_cache(maxsize=64)
 def outer_design(name: str, law: tuple, phi20: float) -> Any:
-    """The paper-1 outer design (`controller.design.outer.OuterDesign`) of a law, or None.
+    """The paper-1 outer design of a law as deployed at ``phi20`` (`controller.registry.outer_design`).
 
     Uses the registry's defaults and the run's ``law.*`` overrides, exactly as `make_law` does
     (``hpf`` and ``motor-only`` have no ``C'(s)``: None).
     """
     from controller import registry  # noqa: PLC0415
-    from controller.design.attitude import AttitudeRobot, omega2
-    from controller.design.outer import design_outer
-    from controller.laws.robots import Robot2Dof
 
-    if name in ("hpf", "motor-only"):
-        return None
-    prm = registry.default_parameters("2dof")  # the same numbers as the law
-    fields = set(Robot2Dof.field_names())
-    over = dict(law)
-    prm.update({k: v for k, v in over.items() if k in prm})
-    robot = Robot2Dof(**{k: v for k, v in over.items() if k in fields})
-    w2 = omega2(phi20, robot.Ka, robot.Kg)
-    return design_outer(name, phi_m_deg=float(prm["phi_m_deg"]), w_c=float(prm["w_c"]),
-                        eps=-1.0 / float(prm["p"]), rho=float(prm["rho"]), w2=w2, phi20=phi20,
-                        robot=AttitudeRobot.from_constants(robot.Ka, robot.Kg),
-                        realisation=str(prm["realisation"]))
+    return registry.outer_design(name, phi20, **dict(law))
 
 
 @functools.lru_cache(maxsize=256)

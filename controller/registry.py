@@ -25,10 +25,14 @@ Defaults worth knowing:
   are the same PMA-5A units: see `controller.laws.robots`).
 * 2-DOF ``D_c0 = w^2(phi20*) I`` is computed by (45) from the robot model (``Ka``, ``Kg``), not the
   rounded constants of (55), so the offset-rejection condition (39) holds for the modelled robot.
-  ``C'(s)`` (`controller.design.outer.design_outer`, the FOC realised by ``realisation``) is
-  discretised at Ts by Tustin pre-warped at ``w_c`` (`controller.fractional.discretise`) and run as
-  the balanced state space of `controller.fractional.state_space_realisation`; one realisation per
-  target attitude of the trajectory, built at construction and switched in when each move starts.
+  ``C'(s)`` (`controller.design.outer.design_outer`, the FOC realised by ``realisation``) is tuned
+  once, at ``design_attitude`` (default 0: ``w^2 = 222.6``, which reproduces the printed (56)-(59):
+  2.753 s^1.439, 9.86 s, 10.25 s, 6.6065 s (1 + 0.0613 s)), and only ``D_c0`` follows each target,
+  as Sec. VI-G does ("for phi20* = pi/8 they are C(s) = C'(s) + 215.25"); ``design_attitude = None``
+  re-tunes ``C'(s)`` for every target instead. It is discretised at Ts by Tustin pre-warped at
+  ``w_c`` (`controller.fractional.discretise`) and run as the balanced state space of
+  `controller.fractional.state_space_realisation`; one realisation per target attitude of the
+  trajectory, built at construction and switched in when each move starts.
 * Inner loops: `controller.design.inner_loop.design_inner_loop` with ``p = -60`` (``eps = 1/60``),
   discretised by Tustin per partial fraction (`controller.laws.filters.InnerLoopPid`).
 * ``hpf``: gains from `controller.design.highpass.design_static_gains` (``lambda1,2 = w_c^2 cos
@@ -42,6 +46,7 @@ Defaults worth knowing:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from typing import Any
@@ -49,6 +54,7 @@ from typing import Any
 import control
 import numpy as np
 
+from controller.design.outer import OuterDesign
 from controller.errors import ControllerError
 from controller.law import ControlLaw
 from controller.laws.force_1dof import Force1DofLaw
@@ -77,6 +83,7 @@ _PARAMS_2DOF: dict[str, Any] = {
     "tau_d": None,          # ioc57 dirty-derivative time constant [s] (default Ts)
     "velocity_tau": 0.01,   # tip-rate filtered derivative [s]
     "linearisation_angle": "estimate",  # tip angle in mu^-1 of (16): estimate (derivation) or reference (as printed)
+    "design_attitude": 0.0,  # phi20 [rad] C'(s) is tuned at (paper: 0 -> (56)-(59)); None: re-tune per target
     "lambda_pos": None,     # hpf: lambda1,2 (default w_c^2 cos phi_m)
     "lambda_vel": None,     # hpf: lambda3,4 (default w_c sin phi_m)
 }
@@ -202,7 +209,6 @@ def _split(name: str, overrides: dict[str, Any], defaults: dict[str, Any], robot
 
 def _make_2dof(name: str, r: Robot2Dof, prm: dict[str, Any], Ts: float,
                trajectory: RestToRestTrajectory | None) -> Nested2DofLaw:
-    from controller.design.attitude import AttitudeRobot, omega2
     from controller.design.inner_loop import design_inner_loop
 
     traj = default_trajectory("2dof") if trajectory is None else trajectory
@@ -223,21 +229,49 @@ def _make_2dof(name: str, r: Robot2Dof, prm: dict[str, Any], Ts: float,
         h_hp = highpass_filter()
         return Nested2DofLaw(**common, static_gains=StaticGains((lp, lp), (lv, lv)),
                              torque_highpass=(list(h_hp.num[0][0]), list(h_hp.den[0][0])))
-    attitude = AttitudeRobot.from_constants(r.Ka, r.Kg)
-    factory = _outer_factory(name, prm, Ts, -1.0 / p, attitude, lambda phi20: omega2(phi20, r.Ka, r.Kg))
-    return Nested2DofLaw(**common, outer=factory)
+    return Nested2DofLaw(**common, outer=_outer_factory(name, prm, Ts, r))
 
 
-def _outer_factory(name: str, prm: dict[str, Any], Ts: float, eps: float, attitude: Any,
-                   w2_of: Callable[[float], float]) -> Callable[[float], OuterRealisation]:
+def outer_design(name: str, phi20: float, **overrides: Any) -> OuterDesign | None:
+    """The outer controller of 2-DOF law ``name`` as the law deploys it at target attitude ``phi20``.
+
+    ``C'(s)`` tuned at the ``design_attitude`` (default 0, the printed (56)-(59)) and ``w2`` =
+    ``omega^2(phi20)`` of (45) for ``D_c0``: the pair that `make_law` realises and that the
+    stability and sensitivity analyses must use. None for ``hpf`` and ``motor-only`` (no ``C'(s)``).
+
+    Parameters
+    ----------
+    name : str
+        A 2-DOF law of `available`.
+    phi20 : float
+        Target attitude [rad].
+    **overrides
+        As for `make_law` (design parameters and robot-model fields).
+    """
+    if name not in LAWS_2DOF:
+        raise ControllerError(f"outer_design: {name!r} is not a 2-DOF law ({', '.join(LAWS_2DOF)})")
+    if name in ("hpf", "motor-only"):
+        return None
+    prm, r = _split(name, overrides, _PARAMS_2DOF, Robot2Dof)
+    return _deployed_outer(name, prm, r, float(phi20))
+
+
+def _deployed_outer(name: str, prm: dict[str, Any], r: Robot2Dof, phi20: float) -> OuterDesign:
+    from controller.design.attitude import AttitudeRobot, omega2
     from controller.design.outer import design_outer
+
+    tuned_at = phi20 if prm["design_attitude"] is None else float(prm["design_attitude"])
+    design = design_outer(name, phi_m_deg=float(prm["phi_m_deg"]), w_c=float(prm["w_c"]), eps=-1.0 / float(prm["p"]),
+                          rho=float(prm["rho"]), w2=omega2(tuned_at, r.Ka, r.Kg), phi20=tuned_at,
+                          robot=AttitudeRobot.from_constants(r.Ka, r.Kg), realisation=str(prm["realisation"]))
+    return dataclasses.replace(design, w2=omega2(phi20, r.Ka, r.Kg), phi20=phi20)
+
+
+def _outer_factory(name: str, prm: dict[str, Any], Ts: float, r: Robot2Dof) -> Callable[[float], OuterRealisation]:
     from controller.fractional import discretise, state_space_realisation
 
     def factory(phi20: float) -> OuterRealisation:
-        w2 = w2_of(phi20)
-        design = design_outer(name, phi_m_deg=float(prm["phi_m_deg"]), w_c=float(prm["w_c"]), eps=eps,
-                              rho=float(prm["rho"]), w2=w2, phi20=phi20, robot=attitude,
-                              realisation=str(prm["realisation"]))
+        design = _deployed_outer(name, prm, r, phi20)
         tf = design.c_prime
         if _is_improper(tf):
             tf = design.realisable(Ts if prm["tau_d"] is None else float(prm["tau_d"]))

@@ -6,8 +6,10 @@ documented in docs/campaigns.md ("Known disagreements"):
 
 * paper1-fig7 #1: the overshoot ranking of Fig. 7 ((56) and (59) lowest) depends on the speed of
   the move, which the paper does not give; it does not hold on the fastest move that keeps the
-  1.2 V amplifiers out of saturation (the damping statements #2, #3 hold on every move);
-* paper1-experiment #6: FOC's residual vibration is not smaller in phi2 than in phi1.
+  1.2 V amplifiers out of saturation (the damping statements #2, #3 hold on every move).
+
+paper1-experiment #6 (FOC's residual vibration smaller in phi2 than in phi1) holds, by a smaller
+ratio than the paper's; the docs give both.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ HOLDING = {
     "paper1-fig7": [0, 2, 3],
     "paper1-fig10": [0, 1, 2, 3],
     "paper1-fig11": [0, 1, 2],
-    "paper1-experiment": [0, 1, 2, 3, 4, 5],
+    "paper1-experiment": [0, 1, 2, 3, 4, 5, 6],
     "paper2-force": [0, 1, 2, 3],
     "robustness-map": [0, 1],
 }

@@ -63,3 +63,20 @@ def test_list_and_clean_errors(tmp_path, capsys, caplog):
     assert main(["campaign", "run", str(f), "--out", str(tmp_path / "o")]) == 1
     assert "did you mean 'offset'" in caplog.text
     assert not (tmp_path / "o").exists()                                     # refused before any run
+
+
+def test_report_draws_metric_curves_over_a_single_swept_parameter(tmp_path):
+    from campaigns import CampaignSpec, run_campaign
+    from campaigns.executors import InlineExecutor
+    from campaigns.report import write_report
+
+    spec = CampaignSpec.from_dict({
+        "campaign": {"name": "curves", "record": False},
+        "base": {"robot": "2dof", "duration": 1.5, "move_start": 0.05, "ss_window": 0.2},
+        "grid": {"controller": ["foc", "ioc59"], "move_duration": [0.3, 0.5]},
+    })
+    run_campaign(spec, tmp_path / "r", executor=InlineExecutor())
+    page = write_report(tmp_path / "r")
+    assert (page.parent / "curves_move_duration.png").stat().st_size > 1000
+    assert "curves_move_duration.png" in page.read_text()
+    assert not list(page.parent.glob("map_*.png"))       # one swept number: no 2-D map

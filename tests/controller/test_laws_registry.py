@@ -128,3 +128,28 @@ def test_signals_are_readable_without_allocation(name: str) -> None:
     assert np.array_equal(buf, np.array(list(sig.values())))
     if name == "dalpha":
         assert sig["stage"] == 1.0
+
+
+def test_outer_controllers_are_the_printed_ones_tuned_at_zero_attitude() -> None:
+    """Sec. VI-D prints (56)-(59) for w^2 = 222.6 (phi20* = 0, (55)); Sec. VI-G keeps C'(s) and only
+    moves D_c0 to the target ("for phi20* = pi/8, C(s) = C'(s) + 215.25"). Our w^2 comes from the
+    robot model (222.1 at 0, not the rounded 222.6), so the gains agree with the print within 1 %."""
+    from controller.design.attitude import omega2
+    from controller.laws.robots import Robot2Dof
+    from controller.registry import outer_design
+
+    r = Robot2Dof()
+    printed = {"foc": ("K", 2.748), "ioc57": ("K", 9.81), "ioc58": ("K", 10.2), "ioc59": ("K", 6.6065)}
+    for name, (key, value) in printed.items():
+        at_target = outer_design(name, math.pi / 8)
+        at_zero = outer_design(name, 0.0)
+        assert at_target.params == at_zero.params                          # C'(s) does not follow the target
+        assert at_target.params[key] == pytest.approx(value, rel=0.01)
+        assert at_target.w2 == pytest.approx(omega2(math.pi / 8, r.Ka, r.Kg))   # D_c0 does
+    assert outer_design("foc", 0.0).params["alpha"] == pytest.approx(1.44, abs=0.002)
+    assert outer_design("ioc59", 0.0).params["sigma"] == pytest.approx(0.0613, abs=1e-4)
+    retuned = outer_design("ioc57", math.pi / 8, design_attitude=None)
+    assert retuned.params["K"] > 1.03 * outer_design("ioc57", math.pi / 8).params["K"]
+    assert outer_design("hpf", 0.3) is None
+    with pytest.raises(ControllerError, match="not a 2-DOF law"):
+        outer_design("dalpha", 0.0)
