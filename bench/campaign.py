@@ -5,10 +5,11 @@ Prints, for one 24-run campaign (2-DOF robot, FOC, 4 s runs, offset x noise x 2 
 * runs per minute (wall clock of `campaigns.run_campaign`, pool / cluster start-up included, and
   in steady state: from the first to the last finished run);
 * speed-ups of 2 local workers and of Dask (2 workers) over 1 local worker
-  (targets of the issue: >= 1.8x local, >= 1.6x Dask). Dask is measured twice on one cluster:
-  the first campaign on freshly started workers (each pays its imports, ~2 s, once: the executor
-  preloads them in parallel) and a second campaign on the same, now warm, workers -- the
-  throughput of a cluster in use;
+  (targets of the issue: >= 1.8x local, >= 1.6x Dask). Dask: the first campaign on workers
+  started with ``--preload campaigns.dask_preload`` (as docs/campaigns.md recommends: they import
+  what a run needs when they start), then, for comparison, on workers started without it (the
+  executor then warms them, ~2 s of imports each, in parallel, inside the campaign's time) and a
+  second campaign on those, now warm, workers;
 * per-run overhead as a fraction of the wall time: ``1 - sum(run compute time) / (workers x wall)``
   overall, and ``1 - median(run time) (n - 1) / (workers x steady wall)`` in steady state (the
   run compute time is measured inside the worker and includes law construction and metrics);
@@ -16,7 +17,11 @@ Prints, for one 24-run campaign (2-DOF robot, FOC, 4 s runs, offset x noise x 2 
 and the wall time of the full built-in ``robustness-map`` campaign on 2 local workers
 (``--skip-map`` to leave it out). No assertions: figures only.
 
-Usage: ``python bench/campaign.py [--skip-map] [--runs-duration 4.0]``
+Every configuration is measured in ``--rounds`` rounds (default 3) and each speed-up is taken
+against the same round's 1-worker figure; the medians are printed (this 2-core VM's throughput
+drifts by tens of per cent over minutes).
+
+Usage: ``python bench/campaign.py [--skip-map] [--runs-duration 4.0] [--rounds 3]``
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ import argparse
 import os
 import shutil
 import socket
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -86,7 +92,7 @@ def measure(label: str, spec: CampaignSpec, executor, workers: int) -> dict:
     return fig
 
 
-def start_dask() -> tuple[str, list[subprocess.Popen]]:
+def start_dask(preload: bool) -> tuple[str, list[subprocess.Popen]]:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
@@ -95,7 +101,8 @@ def start_dask() -> tuple[str, list[subprocess.Popen]]:
     procs = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
                                "--port", str(port), "--no-dashboard"], **quiet),
              subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", f"tcp://127.0.0.1:{port}",
-                               "--nworkers", "2", "--nthreads", "1", "--no-dashboard", "--host", "127.0.0.1"],
+                               "--nworkers", "2", "--nthreads", "1", "--no-dashboard", "--host", "127.0.0.1",
+                               *(["--preload", "campaigns.dask_preload"] if preload else [])],
                               **quiet)]
     address = f"tcp://127.0.0.1:{port}"
     from distributed import Client
@@ -129,25 +136,48 @@ def stop_dask(address: str, procs: list[subprocess.Popen]) -> None:
             p.kill()
 
 
+def one_round(spec: CampaignSpec) -> tuple[dict, list[tuple[dict, float]]]:
+    """1 local worker, then 2, Dask with --preload, Dask without (first and second campaign)."""
+    one = measure("local, 1 worker", spec, LocalPoolExecutor(1), 1)
+    two = measure("local, 2 workers", spec, LocalPoolExecutor(2), 2)
+    address, procs = start_dask(preload=True)
+    try:
+        dk = measure("dask, 2 workers", spec, DaskExecutor(address), 2)
+    finally:
+        stop_dask(address, procs)
+    address, procs = start_dask(preload=False)
+    try:
+        cold = measure("dask, no --preload", spec, DaskExecutor(address), 2)
+        warm = measure("dask, 2nd campaign", spec, DaskExecutor(address), 2)
+    finally:
+        stop_dask(address, procs)
+    return one, [(two, 1.8), (dk, 1.6), (cold, 1.6), (warm, 1.6)]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--skip-map", action="store_true", help="do not run the full robustness-map campaign")
     ap.add_argument("--runs-duration", type=float, default=4.0, help="simulated seconds per run")
+    ap.add_argument("--rounds", type=int, default=3, help="rounds of all configurations (speed-ups: median)")
     args = ap.parse_args()
     spec = bench_spec(args.runs_duration)
     print(f"machine: {os.cpu_count()} cores; campaign: {len(spec.runs())} runs of {args.runs_duration} s "
-          f"(2-DOF, FOC, Ts = 2 ms)")
-    one = measure("local, 1 worker", spec, LocalPoolExecutor(1), 1)
-    two = measure("local, 2 workers", spec, LocalPoolExecutor(2), 2)
-    address, procs = start_dask()
-    try:
-        cold = measure("dask, 2 fresh workers", spec, DaskExecutor(address), 2)
-        dk = measure("dask, 2 workers", spec, DaskExecutor(address), 2)
-    finally:
-        stop_dask(address, procs)
-    for fig, target in ((two, 1.8), (cold, 1.6), (dk, 1.6)):
-        print(f"speed-up {fig['label']:<18} {fig['runs_per_min'] / one['runs_per_min']:4.2f}x overall, "
-              f"{fig['steady_runs_per_min'] / one['steady_runs_per_min']:4.2f}x steady (target >= {target}x)")
+          f"(2-DOF, FOC, Ts = 2 ms); {args.rounds} rounds, each speed-up against the same round's 1 worker")
+    table: dict[str, list[tuple[float, float]]] = {}
+    targets: dict[str, float] = {}
+    for k in range(args.rounds):
+        print(f"round {k + 1}:", flush=True)
+        one, others = one_round(spec)
+        for fig, target in others:
+            targets[fig["label"]] = target
+            table.setdefault(fig["label"], []).append((fig["runs_per_min"] / one["runs_per_min"],
+                                                       fig["steady_runs_per_min"] / one["steady_runs_per_min"]))
+    for label, ratios in table.items():
+        sp = statistics.median(r[0] for r in ratios)
+        st = statistics.median(r[1] for r in ratios)
+        spread = ", ".join(f"{r[0]:4.2f}" for r in ratios)
+        print(f"speed-up {label:<18} {sp:4.2f}x overall (rounds: {spread}), {st:4.2f}x steady "
+              f"(target >= {targets[label]}x)")
     if not args.skip_map:
         full = load_campaign("robustness-map")
         full.record = False

@@ -38,11 +38,15 @@ RowCallback = Callable[[dict[str, Any]], None]
 
 def _worker_init(level: int) -> None:
     logging.basicConfig(level=level, format="%(levelname)s %(name)s [worker %(process)d]: %(message)s")
-    _preload()
+    prepare_worker()
 
 
-def _preload() -> None:
-    """Worker start-up: one BLAS thread and the run's imports (`campaigns.run_one.preload`)."""
+def prepare_worker() -> None:
+    """Worker start-up: one BLAS thread and the run's imports (`campaigns.run_one.preload`).
+
+    Called by the local pool's initializer, by `DaskExecutor` on every worker of the cluster when
+    a campaign starts, and by ``dask worker --preload campaigns.dask_preload`` when a worker starts.
+    """
     from campaigns.run_one import preload  # noqa: PLC0415
 
     _one_blas_thread_per_worker()
@@ -68,6 +72,16 @@ def _one_blas_thread_per_worker() -> None:
         logger.warning("threadpoolctl is missing: BLAS threads are not limited in campaign workers")
         return
     threadpool_limits(limits=1)
+
+
+def worker_state() -> dict[str, Any]:
+    """What `prepare_worker` set up in this process: ``preloaded`` (the run's imports are loaded)
+    and ``blas_threads`` (largest BLAS/OpenMP pool size). ``client.run(worker_state)`` checks a
+    Dask cluster started with ``--preload campaigns.dask_preload``."""
+    from threadpoolctl import threadpool_info  # noqa: PLC0415
+
+    return {"preloaded": "controller.registry" in sys.modules,
+            "blas_threads": max((int(p.get("num_threads", 1)) for p in threadpool_info()), default=1)}
 
 
 def _call(task: dict[str, Any]) -> dict[str, Any]:
@@ -214,7 +228,7 @@ class DaskExecutor:
                                 "'dask scheduler --host 127.0.0.1 --port PORT'") from exc
         try:
             try:   # warm every worker in parallel before the first run (imports, BLAS threads)
-                client.run(_preload)
+                client.run(prepare_worker)
             except Exception as exc:  # noqa: BLE001 (the runs themselves report a broken worker)
                 logger.warning("could not preload the Dask workers: %s", exc)
             attempts: dict[str, int] = {}

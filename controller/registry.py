@@ -47,6 +47,7 @@ Defaults worth knowing:
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Callable
 from typing import Any
@@ -257,29 +258,49 @@ def outer_design(name: str, phi20: float, **overrides: Any) -> OuterDesign | Non
 
 
 def _deployed_outer(name: str, prm: dict[str, Any], r: Robot2Dof, phi20: float) -> OuterDesign:
-    from controller.design.attitude import AttitudeRobot, omega2
-    from controller.design.outer import design_outer
+    from controller.design.attitude import omega2
 
     tuned_at = phi20 if prm["design_attitude"] is None else float(prm["design_attitude"])
-    design = design_outer(name, phi_m_deg=float(prm["phi_m_deg"]), w_c=float(prm["w_c"]), eps=-1.0 / float(prm["p"]),
-                          rho=float(prm["rho"]), w2=omega2(tuned_at, r.Ka, r.Kg), phi20=tuned_at,
-                          robot=AttitudeRobot.from_constants(r.Ka, r.Kg), realisation=str(prm["realisation"]))
+    design = _tuned_outer(name, float(prm["phi_m_deg"]), float(prm["w_c"]), -1.0 / float(prm["p"]), float(prm["rho"]),
+                          str(prm["realisation"]), r.Ka, r.Kg, tuned_at)
     return dataclasses.replace(design, w2=omega2(phi20, r.Ka, r.Kg), phi20=phi20)
 
 
+@functools.lru_cache(maxsize=64)
+def _tuned_outer(name: str, phi_m_deg: float, w_c: float, eps: float, rho: float, realisation: str, Ka: float,
+                 Kg: float, tuned_at: float) -> OuterDesign:
+    """`design_outer` for one specification (cached: a campaign builds the same law for every run,
+    and the FOC's realisation fit is the costly part; `OuterDesign` is immutable)."""
+    from controller.design.attitude import AttitudeRobot, omega2
+    from controller.design.outer import design_outer
+
+    return design_outer(name, phi_m_deg=phi_m_deg, w_c=w_c, eps=eps, rho=rho, w2=omega2(tuned_at, Ka, Kg),
+                        phi20=tuned_at, robot=AttitudeRobot.from_constants(Ka, Kg), realisation=realisation)
+
+
 def _outer_factory(name: str, prm: dict[str, Any], Ts: float, r: Robot2Dof) -> Callable[[float], OuterRealisation]:
-    from controller.fractional import discretise, state_space_realisation
+    key = tuple(sorted(prm.items()))
 
     def factory(phi20: float) -> OuterRealisation:
-        design = _deployed_outer(name, prm, r, phi20)
-        tf = design.c_prime
-        if _is_improper(tf):
-            tf = design.realisable(Ts if prm["tau_d"] is None else float(prm["tau_d"]))
-        prewarp = float(prm["w_c"]) if (prm["prewarp"] and prm["method"] == "tustin") else None
-        A, B, C, D = state_space_realisation(discretise(tf, Ts, method=str(prm["method"]), prewarp=prewarp))
-        return OuterRealisation(A=A, B=B, C=C, D=D, w2=float(design.w2), phi20=phi20)
+        A, B, C, D, w2 = _realised_outer(name, key, r, float(phi20), Ts)
+        return OuterRealisation(A=A.copy(), B=B.copy(), C=C.copy(), D=D.copy(), w2=w2, phi20=phi20)
 
     return factory
+
+
+@functools.lru_cache(maxsize=64)
+def _realised_outer(name: str, key: tuple, r: Robot2Dof, phi20: float, Ts: float) -> tuple:
+    """Discrete state space ``(A, B, C, D, w2)`` of the deployed outer controller (cached)."""
+    from controller.fractional import discretise, state_space_realisation
+
+    prm = dict(key)
+    design = _deployed_outer(name, prm, r, phi20)
+    tf = design.c_prime
+    if _is_improper(tf):
+        tf = design.realisable(Ts if prm["tau_d"] is None else float(prm["tau_d"]))
+    prewarp = float(prm["w_c"]) if (prm["prewarp"] and prm["method"] == "tustin") else None
+    A, B, C, D = state_space_realisation(discretise(tf, Ts, method=str(prm["method"]), prewarp=prewarp))
+    return A, B, C, D, float(design.w2)
 
 
 def _is_improper(tf: control.TransferFunction) -> bool:

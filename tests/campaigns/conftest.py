@@ -34,7 +34,8 @@ def _free_port() -> int:
 
 @pytest.fixture(scope="module")
 def dask_cluster(crasher_fmu: Path, tmp_path_factory: pytest.TempPathFactory):
-    """A real scheduler + one nanny with 2 single-threaded worker processes on 127.0.0.1."""
+    """A real scheduler + one nanny with 2 single-threaded worker processes on 127.0.0.1, started with
+    ``--preload campaigns.dask_preload`` as docs/campaigns.md recommends."""
     pytest.importorskip("distributed")
     port = _free_port()
     env = dict(os.environ)
@@ -45,7 +46,8 @@ def dask_cluster(crasher_fmu: Path, tmp_path_factory: pytest.TempPathFactory):
     sched = subprocess.Popen(dask + ["--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
                              env=env, cwd=ROOT, stdout=open(logs / "scheduler.log", "w"), stderr=subprocess.STDOUT)
     worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", f"tcp://127.0.0.1:{port}",
-                               "--nworkers", "2", "--nthreads", "1", "--no-dashboard", "--host", "127.0.0.1"],
+                               "--nworkers", "2", "--nthreads", "1", "--no-dashboard", "--host", "127.0.0.1",
+                               "--preload", "campaigns.dask_preload"],
                               env=env, cwd=ROOT, stdout=open(logs / "worker.log", "w"), stderr=subprocess.STDOUT)
     address = f"tcp://127.0.0.1:{port}"
     try:

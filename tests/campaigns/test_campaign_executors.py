@@ -43,6 +43,16 @@ def test_repeat_runs_with_the_same_seeds_are_bit_identical(local_rows, tmp_path)
     assert noisy[0]["p.seed"] != noisy[1]["p.seed"] and noisy[0]["hf_q1_V"] != noisy[1]["hf_q1_V"]
 
 
+def test_dask_preload_warms_every_worker_before_any_run(dask_cluster):
+    from distributed import Client
+
+    from campaigns.executors import worker_state
+
+    with Client(dask_cluster, timeout=10) as c:
+        state = c.run(worker_state)
+    assert len(state) == 2 and all(v == {"preloaded": True, "blas_threads": 1} for v in state.values()), state
+
+
 def test_dask_cluster_gives_identical_rows(local_rows, dask_cluster, tmp_path):
     res = run_campaign(CampaignSpec.from_dict(TWENTY), tmp_path, scheduler=dask_cluster)
     assert [r["executor"] for r in res.rows] == ["dask"] * 20
