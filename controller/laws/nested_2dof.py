@@ -12,13 +12,17 @@ Per sample (measured ``theta1, theta2, Gamma1, Gamma2``; commands ``q1, q2``):
 4. Outer law: ``v = C'(z)(phi_e - phi*) + D_c0 (phi_e - phi*)`` with ``D_c0 = w^2(phi20*) I`` (43)-(46),
    ``C'`` a discrete state-space realisation (17) of the designed controller (Tustin at Ts,
    pre-warped at ``w_c``; see `controller.registry`),
-   retuned for the target attitude of each move when the move starts (the controller state is
-   kept: the realisations of one controller differ only in gains). ``hpf``: the static law (18)
+   switched to the target attitude of each move when the move starts (by default only ``D_c0``
+   changes, as in paper 1 Sec. VI-G; with ``design_attitude = None`` the registry re-tunes ``C'``
+   too; the controller state is kept: the realisations of one controller differ only in gains).
+   ``hpf``: the static law (18)
    ``v = Lambda_p (phi_e - phi*) + Lambda_v (dphi_e - dphi*)``.
 5. Feedback linearisation (16): ``u_hat = mu^-1(Ka^-1 (ddphi* - v - P(x_hat_e)), phi_e)``.
    (16) as printed has ``phi*`` as the second argument of ``mu^-1``; the closed-loop derivation
    ((23), (29), (68)-(70) and Appendix II (74)-(75)) uses the (estimated) tip angle, which is what
-   makes ``mu(mu^-1(a, phi), phi) = a`` cancel the link nonlinearity: we follow the derivation.
+   makes ``mu(mu^-1(a, phi), phi) = a`` cancel the link nonlinearity: we follow the derivation
+   (``linearisation_angle = "reference"`` runs the printed form: its residual stiffness ~``Ka``
+   moves the link mode onto ``w_c`` and the loop loses its damping).
    ``motor-only``: ``u_hat = theta*`` of (15), no link feedback.
 6. Inner loops (`InnerLoopPid`): ``q_i = R1 (u_hat_i - theta_i) - R2 theta_i + Gamma_i/gain_i``,
    saturated at ``+-V_s`` with anti-windup.
@@ -102,6 +106,9 @@ class Nested2DofLaw:
         Continuous high-pass filter applied to the measured torques before the estimator.
     velocity_tau : float
         Time constant of the tip-rate filtered derivative [s].
+    linearisation_angle : {"estimate", "reference"}
+        Tip angle given to ``mu^-1`` in (16): the estimate ``phi_e`` (the derivation; default) or
+        the reference ``phi*`` ((16) as printed).
     name : str
         Name reported in `signals` and logs.
 
