@@ -62,6 +62,19 @@ def swept_parameters(rows: list[dict[str, Any]]) -> list[str]:
     return [k for k in keys if len({repr(r.get(k)) for r in rows}) > 1]
 
 
+def numeric_swept_parameters(rows: list[dict[str, Any]]) -> list[str]:
+    """The `swept_parameters` whose values are numbers in every row (map and curve axes)."""
+    return [k for k in swept_parameters(rows) if all(not math.isnan(_num(r.get(k))) for r in rows)]
+
+
+def by_controller(rows: list[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
+    """Rows grouped by ``p.controller`` (in order of appearance)."""
+    groups: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    for r in rows:
+        groups[str(r.get("p.controller"))].append(r)
+    return groups
+
+
 def mean_ci(values: list[float], level: float = 0.95) -> tuple[float, float, float]:
     """Mean and the two-sided Student-t confidence interval ``(mean, low, high)`` (NaNs dropped)."""
     x = np.array([v for v in values if not math.isnan(v)], dtype=float)
@@ -80,7 +93,7 @@ def response_groups(rows: list[dict[str, Any]]) -> list[tuple[str, list[dict[str
     """Runs to draw together: one group per combination of the swept parameters other than the
     controller (first repeat only), so that each figure compares the controllers on one scenario
     as the paper's figures do. At most `MAX_RESPONSE_GROUPS` groups of `MAX_RESPONSES` runs."""
-    first = [r for r in rows if int(_num(r.get("repeat", 0)) or 0) == 0] or rows
+    first = [r for r in rows if r.get("repeat", 0) == 0] or rows
     keys = swept_parameters(first)
     groups: dict[tuple, list[dict[str, Any]]] = {}
     for r in first:
@@ -167,14 +180,12 @@ def _save(fig: Any, path: Path) -> Path:
 
 
 def _maps(rows: list[dict[str, Any]], out: Path, metric: str) -> list[tuple[str, Path]]:
-    swept = [k for k in swept_parameters(rows) if all(not math.isnan(_num(r.get(k))) for r in rows)]
+    swept = numeric_swept_parameters(rows)
     if len(swept) < 2:
         return []
     swept.sort(key=lambda k: MAP_AXES.index(k) if k in MAP_AXES else len(MAP_AXES))
     px, py = swept[0], swept[1]
-    by_ctrl: dict[str, list[dict[str, Any]]] = defaultdict(list)
-    for r in rows:
-        by_ctrl[str(r.get("p.controller"))].append(r)
+    by_ctrl = by_controller(rows)
     plt = _pyplot()
     n = len(by_ctrl)
     cols = min(4, n)
@@ -213,7 +224,7 @@ def _maps(rows: list[dict[str, Any]], out: Path, metric: str) -> list[tuple[str,
 def _curves(rows: list[dict[str, Any]], out: Path, metrics: tuple[str, ...]) -> list[tuple[str, Path]]:
     """With exactly one numeric swept parameter: each metric against it, one line per controller
     (mean over the other swept values and the repeats; diverged/failed runs left out)."""
-    swept = [k for k in swept_parameters(rows) if all(not math.isnan(_num(r.get(k))) for r in rows)]
+    swept = numeric_swept_parameters(rows)
     if len(swept) != 1:
         return []
     px = swept[0]
@@ -221,9 +232,7 @@ def _curves(rows: list[dict[str, Any]], out: Path, metrics: tuple[str, ...]) -> 
     metrics = tuple(m for m in metrics if any(not math.isnan(_num(r.get(m))) for r in rows))
     if not metrics:
         return []
-    by_ctrl: dict[str, list[dict[str, Any]]] = defaultdict(list)
-    for r in rows:
-        by_ctrl[str(r.get("p.controller"))].append(r)
+    by_ctrl = by_controller(rows)
     plt = _pyplot()
     cols = min(4, len(metrics))
     nrows = math.ceil(len(metrics) / cols)
@@ -247,9 +256,7 @@ def _curves(rows: list[dict[str, Any]], out: Path, metrics: tuple[str, ...]) -> 
 
 
 def _distributions(rows: list[dict[str, Any]], out: Path, metrics: tuple[str, ...]) -> tuple[list, str]:
-    by_ctrl: dict[str, list[dict[str, Any]]] = defaultdict(list)
-    for r in rows:
-        by_ctrl[str(r.get("p.controller"))].append(r)
+    by_ctrl = by_controller(rows)
     names = sorted(by_ctrl)
     metrics = tuple(m for m in metrics if any(not math.isnan(_num(r.get(m))) for r in rows))
     if not metrics:
