@@ -58,9 +58,11 @@ class _InstrumentedMaster(Master):
         self.per_function: dict[str, list[float]] = defaultdict(lambda: [0.0])
         for inst in self.instances.values():
             mine = self.per_function[f"{inst.name} set/get"]
-            for vtype, (setter, getter) in list(inst._raw.items()):
-                inst._raw[vtype] = (_Timed(setter, self.raw_time, self.raw_calls, mine),
-                                    _Timed(getter, self.raw_time, self.raw_calls, mine))
+            functions = inst.fmu._functions
+            for name in list(functions):
+                if name[4:7] in ("Set", "Get") and not name.endswith(("Status", "FMUstate", "FMUState",
+                                                                      "DebugLogging")):
+                    functions[name] = _Timed(functions[name], self.raw_time, self.raw_calls, mine)
             for name in ("fmi2DoStep", "fmi3DoStep"):
                 if name in inst.fmu._functions:
                     inst.fmu._functions[name] = _Timed(inst.fmu._functions[name], self.raw_time, self.raw_calls,

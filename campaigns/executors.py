@@ -150,23 +150,21 @@ class LocalPoolExecutor:
         inflight: dict[Any, dict[str, Any]] = {}
         try:
             while queue or inflight:
-                while queue and len(inflight) < self.workers:
-                    task = queue.pop()
-                    inflight[pool.submit(_call, task)] = task
-                done, _ = wait(list(inflight), return_when=FIRST_COMPLETED)
                 broken = False
-                for fut in done:
-                    task = inflight.pop(fut)
-                    try:
-                        row = fut.result()
+                while queue and len(inflight) < self.workers:
+                    try:  # a worker that died after the last wait breaks the pool here already
+                        fut = pool.submit(_call, queue[-1])
                     except BrokenProcessPool:
                         broken = True
-                        inflight[fut] = task   # handled below with the others
-                        continue
-                    row.setdefault("attempts", 1)
-                    row["executor"] = self.name
-                    on_row(row)
+                        break
+                    inflight[fut] = queue.pop()
+                if not broken:
+                    done, _ = wait(list(inflight), return_when=FIRST_COMPLETED)
+                    for fut in done:
+                        broken = self._harvest(fut, inflight, on_row) or broken
                 if broken:
+                    for fut in [f for f in inflight if f.done()]:  # finished before the crash
+                        self._harvest(fut, inflight, on_row)
                     suspects = list(inflight.values())
                     inflight.clear()
                     pool.shutdown(wait=True, cancel_futures=True)
@@ -177,6 +175,19 @@ class LocalPoolExecutor:
                     pool = self._pool(self.workers)
         finally:
             pool.shutdown(wait=True, cancel_futures=True)
+
+    def _harvest(self, fut: Any, inflight: dict[Any, dict[str, Any]], on_row: RowCallback) -> bool:
+        """Hand a finished future's row to ``on_row``; True (and the task kept in flight) when its
+        worker died."""
+        try:
+            row = fut.result()
+        except BrokenProcessPool:
+            return True
+        inflight.pop(fut)
+        row.setdefault("attempts", 1)
+        row["executor"] = self.name
+        on_row(row)
+        return False
 
     def _isolated(self, task: dict[str, Any]) -> dict[str, Any]:
         error = ""

@@ -15,6 +15,8 @@ import numpy as np
 
 from cosim.builtin import available_systems, builtin_system
 from cosim.errors import CosimError, StepError
+from cosim.fmu_system import single_fmu_system
+from cosim.loops import LoopError
 from cosim.master import Master
 from cosim.plots import plot_run
 from cosim.recording import RunResult
@@ -34,16 +36,25 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "Run a co-simulation into a fresh run folder (results.npz, run.json, summary.json, "
             "plot.png). Without SYSTEM: the built-in 2-DOF robot with the paper 1 Fig. 9 "
             "disturbance on the azimuth strain gauge and the best controller available. SYSTEM is "
-            f"a system TOML file (docs/systems.md) or a built-in name ({', '.join(available_systems())})."
+            "a system TOML file (docs/systems.md), a built-in name "
+            f"({', '.join(available_systems())}) or one .fmu file (run open-loop, every output recorded)."
         ),
     )
-    p.add_argument("system", nargs="?", help="system TOML file or built-in system name")
+    p.add_argument("system", nargs="?", help="system TOML file, built-in system name or .fmu file")
     p.add_argument("--out", type=Path, help="run folder (default: runs/<timestamp>-<name>/)")
     p.add_argument("--duration", type=float, help="run length [s] (default: the system's stop_time)")
     p.add_argument("--controller", help="control law name (controller registry, e.g. foc, pd65, dalpha) or 'pd-test'")
     p.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"], help="override the master algorithm")
     p.add_argument("--fmi", type=int, choices=[2, 3], help="FMI version of the built-in FMUs")
     p.add_argument("--no-plot", action="store_true", help="do not draw plot.png")
+    fmu = p.add_argument_group("when SYSTEM is a .fmu file")
+    fmu.add_argument("--interface", choices=["co-simulation", "model-exchange"],
+                     help="interface to run (default: co-simulation when the FMU has both)")
+    fmu.add_argument("--solver", choices=["cvode", "euler"],
+                     help="model exchange: integrator (default cvode; implies --interface model-exchange)")
+    fmu.add_argument("--rtol", type=float, help="model exchange, cvode: relative tolerance (default 1e-6)")
+    fmu.add_argument("--step-size", type=float,
+                     help="communication step [s] (default: the FMU's DefaultExperiment stepSize)")
     p.add_argument("--json", action="store_true", help="print the run summary as JSON on stdout")
     p.set_defaults(handler=run_command)
 
@@ -66,6 +77,19 @@ def _load(args: argparse.Namespace) -> tuple[System, str]:
     if args.system is None:
         return default_system(fmi=args.fmi), "default scenario (paper 1 Fig. 9 on sg1)"
     path = Path(args.system)
+    fmu_only = ("interface", "solver", "rtol", "step_size")
+    given = [f"--{k.replace('_', '-')}" for k in fmu_only if getattr(args, k, None) is not None]
+    if path.suffix == ".fmu":
+        if args.fmi is not None:
+            raise CosimError("--fmi applies to built-in systems only")
+        options = {k: getattr(args, k) for k in ("interface", "solver", "rtol") if getattr(args, k) is not None}
+        if "interface" not in options and ("solver" in options or "rtol" in options):
+            options["interface"] = "model-exchange"  # a solver only makes sense for model exchange
+        system = single_fmu_system(path, step_size=args.step_size, **options)
+        return system, f"FMU {path}"
+    if given:
+        raise CosimError(f"{', '.join(given)} appl{'ies' if len(given) == 1 else 'y'} when SYSTEM is a .fmu "
+                         "file; in a system file set these per FMU (docs/systems.md)")
     if path.suffix == ".toml" or path.exists():
         system = load_system(path, check=False)
         if args.fmi is not None:
@@ -128,6 +152,7 @@ def summarize(result: RunResult, folder: Path) -> dict[str, Any]:
         "controller": meta.get("controller_name"),
         "complete": result.complete,
         "failure": meta.get("failure"),
+        "termination": result.termination,
         "simulated_s": float(t[-1] - t[0]) if len(t) else 0.0,
         "steps": meta.get("steps_done"),
         "algorithm": meta.get("master", {}).get("algorithm"),
@@ -157,12 +182,12 @@ def run_command(args: argparse.Namespace) -> int:
     if not args.json:
         print(f"running {what} with {controller} for {duration:g} s into {folder}", file=sys.stderr)
     progress = _Progress(duration, quiet=args.json)
-    failure: StepError | None = None
+    failure: StepError | LoopError | None = None
     try:
         with Master(checked) as master:
             result = master.run(port, duration=duration, out_dir=folder, progress=progress,
                                 metadata={"controller_name": controller, "scenario": what})
-    except StepError as exc:
+    except (StepError, LoopError) as exc:
         failure = exc
         result = exc.result
     finally:
@@ -173,6 +198,10 @@ def run_command(args: argparse.Namespace) -> int:
         plot_run(result, folder / "plot.png")
     summary = summarize(result, folder)
     (folder / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
+    if result is not None and result.termination is not None:
+        term = result.termination
+        print(f"stopped at t = {term['time']:.6g} s: FMU instance '{term['instance']}' asked to end the "
+              f"simulation ({term['reason']}); results up to there are in {folder}", file=sys.stderr)
     if args.json:
         print(json.dumps(summary, indent=2, default=str))
     else:

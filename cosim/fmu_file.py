@@ -2,8 +2,9 @@
 
 Checks, each with an error that names the file and the fix: the file exists and is a zip archive;
 no member escapes the extraction folder (absolute paths, ``..`` components, drive letters,
-backslashes: zip-slip); ``modelDescription.xml`` parses; the FMU is FMI 2.0 or 3.0 *co-simulation*
-(model-exchange-only FMUs are refused); it carries a binary for this platform.
+backslashes: zip-slip); ``modelDescription.xml`` parses; the FMU is FMI 2.0 or 3.0 with a
+co-simulation or model-exchange interface (an FMU offering only scheduled execution is refused,
+saying so); it carries a binary for this platform for at least one of those interfaces.
 """
 
 from __future__ import annotations
@@ -19,14 +20,14 @@ import fmpy
 from fmpy.model_description import ModelDescription, read_model_description
 
 from cosim.errors import FmuFileError
+from cosim.fmi_types import FMI2_NAMES, TYPES
 
 logger = logging.getLogger(__name__)
 
-#: FMI 2 type names mapped to the FMI 3 names used throughout :mod:`cosim`.
-_TYPE_NAMES = {"Real": "Float64", "Integer": "Int32", "Enumeration": "Int32"}
-
-#: Types the master can connect, measure and record (hot path); others only take start values.
-SIGNAL_TYPES = ("Float64", "Int32", "Boolean")
+#: The two interfaces the master can drive, as written in system files.
+CO_SIMULATION = "co-simulation"
+MODEL_EXCHANGE = "model-exchange"
+INTERFACES = (CO_SIMULATION, MODEL_EXCHANGE)
 
 
 @dataclass(frozen=True)
@@ -36,8 +37,8 @@ class VariableInfo:
     Attributes
     ----------
     name, vr, type, causality, variability
-        As declared; ``type`` uses FMI 3 names (FMI 2 ``Real`` -> ``Float64``, ``Integer`` and
-        ``Enumeration`` -> ``Int32``; FMI 3 ``Enumeration`` -> ``Int64``).
+        As declared; ``type`` uses FMI 3 names (FMI 2 ``Real`` -> ``Float64``, ``Integer`` ->
+        ``Int32``; ``Enumeration`` in both, see `cosim.fmi_types`).
     unit : str or None
         Unit name (declared on the variable or its type).
     base_unit : dict or None
@@ -60,6 +61,23 @@ class VariableInfo:
     start: object
     depends_on: tuple[str, ...] | None
     description: str = ""
+    #: FMI 3 array dimensions: one ``(fixed size, None)`` or ``(None, structural parameter vr)``
+    #: per dimension; ``()`` for a scalar.
+    dimensions: tuple[tuple[int | None, int | None], ...] = ()
+    #: Name of the declared type (TypeDefinitions), e.g. of an Enumeration.
+    declared_type: str | None = None
+    #: Enumeration items ``(name, value)`` of the declared type.
+    enum_items: tuple[tuple[str, int], ...] | None = None
+    #: Declared ``min`` / ``max`` (numbers), None when not declared.
+    min: float | int | None = None
+    max: float | int | None = None
+    #: FMI 3: the variable belongs to a clocked partition (``clocks`` attribute).
+    clocked: bool = False
+
+    @property
+    def is_array(self) -> bool:
+        """True for an FMI 3 array variable."""
+        return bool(self.dimensions)
 
 
 @dataclass
@@ -79,10 +97,36 @@ class FmuFile:
         """2 or 3."""
         return int(self.model_description.fmiVersion[0])
 
+    #: Interfaces with a binary for this platform, in order of preference.
+    interfaces: tuple[str, ...] = ()
+
     @property
     def model_identifier(self) -> str:
-        """The co-simulation model identifier (shared-library name)."""
-        return self.model_description.coSimulation.modelIdentifier
+        """The model identifier (shared-library name) of the preferred interface."""
+        return self.identifier(self.interfaces[0] if self.interfaces else CO_SIMULATION)
+
+    def identifier(self, interface: str) -> str:
+        """The model identifier of ``interface`` (``"co-simulation"`` or ``"model-exchange"``)."""
+        md = self.model_description
+        element = md.coSimulation if interface == CO_SIMULATION else md.modelExchange
+        if element is None:
+            raise FmuFileError(f"FMU {self.path.name} has no {interface} interface")
+        return element.modelIdentifier
+
+    @property
+    def number_of_states(self) -> int:
+        """Continuous states (model exchange)."""
+        return int(self.model_description.numberOfContinuousStates or 0)
+
+    @property
+    def number_of_event_indicators(self) -> int:
+        """Event indicators (model exchange)."""
+        return int(self.model_description.numberOfEventIndicators or 0)
+
+    @property
+    def clock_variables(self) -> list[str]:
+        """Names of the FMI 3 Clock variables (this master does not support clocks)."""
+        return [v.name for v in self.variables.values() if v.type == "Clock"]
 
     @property
     def model_name(self) -> str:
@@ -139,10 +183,14 @@ class FmuFile:
                 f"FMU {path} is FMI {md.fmiVersion}; only FMI 2.0 and 3.0 co-simulation FMUs are "
                 "supported"
             )
-        if md.coSimulation is None:
+        offered = [(CO_SIMULATION, md.coSimulation), (MODEL_EXCHANGE, md.modelExchange)]
+        offered = [(kind, element) for kind, element in offered if element is not None]
+        if not offered:
+            needs = ("scheduled execution (the FMI 3 ScheduledExecution interface)"
+                     if getattr(md, "scheduledExecution", None) is not None else "no FMI interface at all")
             raise FmuFileError(
-                f"FMU {path} ('{md.modelName}') is a model-exchange-only FMU; only FMI 2.0 and 3.0 "
-                "co-simulation FMUs are supported (re-export it with co-simulation enabled)"
+                f"FMU {path} ('{md.modelName}') offers {needs}; this master runs co-simulation and "
+                "model-exchange FMUs: re-export it with one of those interfaces"
             )
         platforms = fmpy.supported_platforms(str(path))
         if fmpy.platform not in platforms:
@@ -152,23 +200,29 @@ class FmuFile:
                 f"FMU {path} has no binary for this platform ({fmpy.platform}); binaries for: "
                 f"{other}{hint}"
             )
-        identifier = md.coSimulation.modelIdentifier
-        wanted = _binary_member(md, identifier)
-        present = [n for n in wanted if n in names]
-        if not present:
+        usable: list[str] = []
+        missing: list[str] = []
+        for kind, element in offered:
+            wanted = _binary_member(md, element.modelIdentifier)
+            present = [n for n in wanted if n in names]
+            if not present:
+                missing.extend(wanted)
+                continue
+            with zipfile.ZipFile(path) as archive:
+                header = archive.open(present[0]).read(20)
+            problem = _elf_problem(header)
+            if problem:
+                raise FmuFileError(
+                    f"FMU {path}: binary {present[0]} {problem}; this machine needs an x86-64 Linux "
+                    "shared library (wrong-platform binary: rebuild the FMU for linux64)"
+                )
+            usable.append(kind)
+        if not usable:
             raise FmuFileError(
-                f"FMU {path} has no shared library {' or '.join(wanted)} for model identifier "
-                f"'{identifier}'"
+                f"FMU {path} has no shared library {' or '.join(dict.fromkeys(missing))} for its "
+                f"model identifier"
             )
-        with zipfile.ZipFile(path) as archive:
-            header = archive.open(present[0]).read(20)
-        problem = _elf_problem(header)
-        if problem:
-            raise FmuFileError(
-                f"FMU {path}: binary {present[0]} {problem}; this machine needs an x86-64 Linux "
-                "shared library (wrong-platform binary: rebuild the FMU for linux64)"
-            )
-        fmu = cls(path=path, sha256=digest, model_description=md)
+        fmu = cls(path=path, sha256=digest, model_description=md, interfaces=tuple(usable))
         fmu.variables = _variables(md)
         return fmu
 
@@ -238,6 +292,15 @@ def _base_unit(unit) -> dict[str, float] | None:
     return out
 
 
+def _number(text: object, kind: str) -> float | int | None:
+    if text is None:
+        return None
+    try:
+        return float(text) if kind == "float" else int(text)
+    except (TypeError, ValueError):
+        return None
+
+
 def _variables(md: ModelDescription) -> dict[str, VariableInfo]:
     fmi2 = md.fmiVersion == "2.0"
     units = {u.name: u for u in (md.unitDefinitions or [])}
@@ -250,12 +313,19 @@ def _variables(md: ModelDescription) -> dict[str, VariableInfo]:
             deps[out.variable.name] = tuple(d.name for d in out.dependencies if d.name in inputs)
     table: dict[str, VariableInfo] = {}
     for v in md.modelVariables:
-        vtype = _TYPE_NAMES.get(v.type, v.type) if fmi2 else v.type
-        if not fmi2 and v.type == "Enumeration":
-            vtype = "Int64"
+        vtype = FMI2_NAMES.get(v.type, v.type) if fmi2 else v.type
         unit = v.unit
-        if unit is None and v.declaredType is not None:
-            unit = getattr(v.declaredType, "unit", None)
+        declared = v.declaredType
+        if unit is None and declared is not None:
+            unit = getattr(declared, "unit", None)
+        items = None
+        if vtype == "Enumeration" and declared is not None and getattr(declared, "items", None):
+            items = tuple((item.name, int(item.value)) for item in declared.items)
+        kind = TYPES[vtype].kind if vtype in TYPES else "other"
+        low = _number(v.min if v.min is not None else getattr(declared, "min", None), kind)
+        high = _number(v.max if v.max is not None else getattr(declared, "max", None), kind)
+        dims = tuple((d.start, None) if d.start is not None else (None, d.valueReference)
+                     for d in (getattr(v, "dimensions", None) or []))
         table[v.name] = VariableInfo(
             name=v.name,
             vr=int(v.valueReference),
@@ -267,5 +337,11 @@ def _variables(md: ModelDescription) -> dict[str, VariableInfo]:
             start=v.start,
             depends_on=deps.get(v.name) if v.causality == "output" else (),
             description=v.description or "",
+            dimensions=dims,
+            declared_type=getattr(declared, "name", None),
+            enum_items=items,
+            min=low,
+            max=high,
+            clocked=bool(getattr(v, "clocks", None)),
         )
     return table

@@ -1,10 +1,15 @@
 """One FMU instance driven through fmpy's low-level FMI functions.
 
-Setup (instantiate, start values, initialisation) uses fmpy's convenience wrappers; the hot path
-uses the raw ctypes function pointers fmpy loaded (``FMU2Slave._functions['fmi2DoStep']`` ...)
-with preallocated value-reference and value buffers, so a step costs only the C calls plus a few
-element copies. Float64 outputs are read straight into the master's signal bus (a ctypes array
-shared with numpy), so they are never copied.
+Setup (instantiate, configuration mode for FMI 3 structural parameters, start values of every
+type and shape, initialisation) uses fmpy's convenience wrappers; the hot path uses the raw ctypes
+function pointers fmpy loaded (``FMU2Slave._functions['fmi2DoStep']`` ...) through the closures
+of `cosim.value_io`, so a step costs only the C calls plus a few element copies.
+
+A co-simulation instance steps with fmiDoStep, ``substeps`` times per communication step when it
+runs at its own rate (inputs held). A model-exchange instance is advanced by its own integrator
+(`cosim.model_exchange`). An FMU that asks to end the simulation (FMI 2: fmi2Discard with
+fmi2Terminated; FMI 3: terminateSimulation; model exchange: terminateSimulation from an event
+update) records the request in the master's `Termination` instead of failing.
 
 The FMU's own log messages are captured through the logger callback (FMI 2: fmpy's variadic
 logger proxy; FMI 3: ``fmi3LogMessageCallback``) into `FmuInstance.log`, so a failing step can be
@@ -15,20 +20,24 @@ from __future__ import annotations
 
 import ctypes
 import logging
+import math
 from collections import deque
-from collections.abc import Callable
-from ctypes import byref, c_bool, c_double, c_int, c_int32, c_uint
+from collections.abc import Callable, Sequence
+from ctypes import byref, c_bool, c_double, c_int
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+from fmpy.fmi2 import FMU2Model, FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 from fmpy.fmi2 import fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE
-from fmpy.fmi3 import FMU3Slave, fmi3LogMessageCallback
+from fmpy.fmi3 import FMU3Model, FMU3Slave, fmi3LogMessageCallback
 from fmpy import calloc, free
 from fmpy.logging import addLoggerProxy
 
 from cosim.errors import FmuFileError
-from cosim.fmu_file import FmuFile
+from cosim.fmi_types import TYPES
+from cosim.fmu_file import CO_SIMULATION, MODEL_EXCHANGE, FmuFile
+from cosim.value_io import Bus64, CallFailed, Item, make_getter, make_setter
 
 logger = logging.getLogger(__name__)
 
@@ -67,14 +76,54 @@ def _register_fmi2_sink(sink) -> int:
     return key
 
 
-class CallFailed(Exception):
-    """Internal: an FMI call returned a status worse than warning (converted to StepError)."""
+#: fmi2StatusKind values (FMI 2.0 section 4.2.3)
+_FMI2_LAST_SUCCESSFUL_TIME = 2
+_FMI2_TERMINATED = 3
 
-    def __init__(self, instance: str, function: str, status: int) -> None:
-        super().__init__(f"{instance}: {function} returned {status}")
+
+@dataclass
+class Termination:
+    """An FMU's request to end the simulation, shared by all steppers of a master.
+
+    Attributes
+    ----------
+    requested : bool
+    instance : str
+        Who asked.
+    function : str
+        Where it was seen (``"fmi2DoStep"`` ...).
+    time : float
+        The time the FMU reached [s].
+    reason : str
+        One line for the user.
+    """
+
+    requested: bool = False
+    instance: str = ""
+    function: str = ""
+    time: float = math.nan
+    reason: str = ""
+
+    def request(self, instance: str, function: str, time: float, reason: str) -> None:
+        """Record a request (the first one wins: it is the earliest in the step order)."""
+        if self.requested:
+            return
+        self.requested = True
         self.instance = instance
         self.function = function
-        self.status = status
+        self.time = float(time)
+        self.reason = reason
+        logger.info("FMU instance '%s' asked to terminate at t = %.9g s: %s", instance, time, reason)
+
+    def clear(self) -> None:
+        """Forget a request (before a rerun)."""
+        self.requested = False
+        self.instance = self.function = self.reason = ""
+        self.time = math.nan
+
+    def as_dict(self) -> dict[str, Any]:
+        """For ``run.json``."""
+        return {"instance": self.instance, "function": self.function, "time": self.time, "reason": self.reason}
 
 
 class FmuInstance:
@@ -93,10 +142,21 @@ class FmuInstance:
     logging_on : bool
         ``loggingOn`` of fmiInstantiate. Some FMUs (pythonfmu) report their errors only with logging
         on; others (OpenModelica's) then log on every step, which costs time.
+    interface : str
+        ``"co-simulation"`` or ``"model-exchange"``.
+    shapes : dict, optional
+        Shapes of the FMU's array variables (after structural parameters).
     """
 
     def __init__(
-        self, name: str, fmu: FmuFile, unzip_dir: Path, log_capacity: int = 100, logging_on: bool = True
+        self,
+        name: str,
+        fmu: FmuFile,
+        unzip_dir: Path,
+        log_capacity: int = 100,
+        logging_on: bool = True,
+        interface: str = CO_SIMULATION,
+        shapes: dict[str, tuple[int, ...]] | None = None,
     ) -> None:
         self.name = name
         self.logging_on = logging_on
@@ -104,14 +164,19 @@ class FmuInstance:
         self.failed_status = 0
         self.file = fmu
         self.fmi = fmu.fmi_version
+        self.interface = interface
+        self.shapes = dict(shapes or {})
         self.log: deque[str] = deque(maxlen=log_capacity)
         md = fmu.model_description
-        cls = FMU2Slave if self.fmi == 2 else FMU3Slave
+        if interface == MODEL_EXCHANGE:
+            cls = FMU2Model if self.fmi == 2 else FMU3Model
+        else:
+            cls = FMU2Slave if self.fmi == 2 else FMU3Slave
         try:
             self.fmu = cls(
                 guid=md.guid if self.fmi == 2 else md.instantiationToken,
                 unzipDirectory=str(unzip_dir),
-                modelIdentifier=fmu.model_identifier,
+                modelIdentifier=fmu.identifier(interface),
                 instanceName=name,
             )
         except Exception as exc:  # fmpy raises bare Exception for dlopen failures
@@ -120,22 +185,6 @@ class FmuInstance:
                 "(wrong-platform binary or missing dependency?)"
             ) from exc
         self._instantiate()
-        f = self.fmu._functions
-        p = "fmi2" if self.fmi == 2 else "fmi3"
-        self._raw: dict[str, Any] = {
-            "Float64": (f[f"{p}SetReal" if self.fmi == 2 else "fmi3SetFloat64"],
-                        f[f"{p}GetReal" if self.fmi == 2 else "fmi3GetFloat64"]),
-            "Int32": (f[f"{p}SetInteger" if self.fmi == 2 else "fmi3SetInt32"],
-                      f[f"{p}GetInteger" if self.fmi == 2 else "fmi3GetInt32"]),
-            "Boolean": (f[f"{p}SetBoolean"], f[f"{p}GetBoolean"]),
-        }
-        self._ctype = {"Float64": c_double, "Int32": c_int if self.fmi == 2 else c_int32,
-                       "Boolean": c_int if self.fmi == 2 else c_bool}
-        self._names = {"Float64": ("fmi2SetReal", "fmi2GetReal") if self.fmi == 2 else
-                       ("fmi3SetFloat64", "fmi3GetFloat64"),
-                       "Int32": ("fmi2SetInteger", "fmi2GetInteger") if self.fmi == 2 else
-                       ("fmi3SetInt32", "fmi3GetInt32"),
-                       "Boolean": (f"{p}SetBoolean", f"{p}GetBoolean")}
         self.initialized = False
 
     # -- lifecycle ---------------------------------------------------------------------------
@@ -177,19 +226,38 @@ class FmuInstance:
                 f"{' | '.join(self.log) or '(empty)'}"
             ) from exc
 
+    def size(self, name: str) -> int:
+        """Number of values of variable ``name`` (1 for a scalar)."""
+        shape = self.shapes.get(name, ())
+        return math.prod(shape) if shape else 1
+
     def initialize(self, starts: dict[str, Any], start_time: float, stop_time: float) -> None:
-        """Apply start values and run the initialisation mode (as ``fmpy.simulate_fmu`` does)."""
+        """Apply start values and run the initialisation mode (as ``fmpy.simulate_fmu`` does).
+
+        FMI 3 structural parameters are applied first, in configuration mode. A model-exchange
+        instance is left in initialisation-done state: its integrator (`cosim.model_exchange`)
+        runs the initial event iteration.
+        """
         fmu = self.fmu
+        structural = {n: v for n, v in starts.items()
+                      if self.file.variables[n].causality == "structuralParameter"}
+        others = {n: v for n, v in starts.items() if n not in structural}
         try:
+            if structural:
+                fmu.enterConfigurationMode()
+                self.apply(structural)
+                fmu.exitConfigurationMode()
             if self.fmi == 2:
                 fmu.setupExperiment(startTime=start_time, stopTime=stop_time)
-                self.apply(starts)
+                self.apply(others)
                 fmu.enterInitializationMode()
                 fmu.exitInitializationMode()
             else:
-                self.apply(starts)
+                self.apply(others)
                 fmu.enterInitializationMode(startTime=start_time, stopTime=stop_time)
                 fmu.exitInitializationMode()
+        except CallFailed:
+            raise
         except Exception as exc:
             raise CallFailed(self.name, f"initialization ({exc})", 3) from exc
         self.initialized = True
@@ -199,24 +267,12 @@ class FmuInstance:
         fmu = self.fmu
         for name, value in values.items():
             v = self.file.variables[name]
-            vr = [v.vr]
-            t = v.type
-            if self.fmi == 2:
-                if t == "Float64":
-                    fmu.setReal(vr, [value])
-                elif t == "Int32":
-                    fmu.setInteger(vr, [value])
-                elif t == "Boolean":
-                    fmu.setBoolean(vr, [value])
-                else:
-                    fmu.setString(vr, [value])
-            else:
-                setter = {"Float64": fmu.setFloat64, "Float32": fmu.setFloat32, "Int32": fmu.setInt32,
-                          "Int64": fmu.setInt64, "Boolean": fmu.setBoolean,
-                          "String": fmu.setString}.get(t)
-                if setter is None:
-                    raise FmuFileError(f"instance '{self.name}': cannot set {t} variable '{name}'")
-                setter(vr, [value])
+            t = TYPES.get(v.type)
+            access = None if t is None else (t.access2 if self.fmi == 2 else t.access3)
+            if access is None or t.kind == "clock":
+                raise FmuFileError(f"instance '{self.name}': cannot set {v.type} variable '{name}'")
+            items = list(value) if isinstance(value, list) else [value]
+            getattr(fmu, f"set{access}")([v.vr], items)
 
     def reset(self) -> None:
         """fmiReset: back to the instantiated state (keeps the shared library loaded)."""
@@ -251,119 +307,122 @@ class FmuInstance:
         _FMI2_SINKS.pop(getattr(self, "_env", 0), None)
 
     def read(self, names: list[str]) -> dict[str, Any]:
-        """Read variables by name (setup/metadata only)."""
+        """Read variables by name (setup/metadata only); arrays as lists, Binary as hex."""
         out: dict[str, Any] = {}
         fmu = self.fmu
         for name in names:
             v = self.file.variables[name]
-            t = v.type
+            t = TYPES.get(v.type)
+            access = None if t is None else (t.access2 if self.fmi == 2 else t.access3)
+            if access is None or t.kind == "clock":
+                continue
             try:
-                if self.fmi == 2:
-                    get = {"Float64": fmu.getReal, "Int32": fmu.getInteger,
-                           "Boolean": fmu.getBoolean, "String": fmu.getString}[t]
-                else:
-                    get = {"Float64": fmu.getFloat64, "Int32": fmu.getInt32, "Int64": fmu.getInt64,
-                           "Boolean": fmu.getBoolean, "String": fmu.getString}[t]
-                value = get([v.vr])[0]
-                out[name] = value.decode() if isinstance(value, bytes) else value
+                get = getattr(fmu, f"get{access}")
+                values = get([v.vr]) if self.fmi == 2 else get([v.vr], nValues=self.size(name))
+                values = [x.decode() if isinstance(x, bytes) and t.kind == "string" else
+                          (x.hex() if isinstance(x, bytes) else x) for x in values]
+                out[name] = values if v.dimensions else values[0]
             except Exception as exc:  # noqa: BLE001
                 logger.debug("cannot read %s.%s: %s", self.name, name, exc)
         return out
 
     # -- hot-path closures ----------------------------------------------------------------------
-    def make_setter(self, vtype: str, pairs: list[tuple[str, int]], bus: ctypes.Array) -> Callable[[float], None]:
-        """A closure that copies bus slots into inputs and calls fmiSet<type> once.
+    def _raw(self, vtype: str, direction: str) -> tuple[Callable[..., int], str]:
+        name = TYPES[vtype].function(self.fmi, direction)
+        return self.fmu._functions[name], name
+
+    def make_setter(
+        self,
+        vtype: str,
+        pairs: Sequence[tuple[str, int]],
+        bus: ctypes.Array,
+        bus64: Bus64 | None = None,
+        on_change: Callable[[Callable[[], None]], None] | None = None,
+    ) -> Callable[[float], None]:
+        """A closure that copies bus slots into inputs with one fmiSet<type> call.
 
         Parameters
         ----------
         vtype : str
-            ``Float64``, ``Int32`` or ``Boolean``.
-        pairs : list of (variable name, bus slot)
+            Variable type (FMI 3 name).
+        pairs : sequence of (variable name, first bus slot)
+            An array variable takes `size` consecutive slots.
         bus : ctypes array of c_double
+        bus64 : Bus64, optional
+            The exact 64-bit bus (64-bit integer types).
+        on_change : callable, optional
+            See `cosim.value_io.make_setter` (model exchange).
         """
-        n = len(pairs)
-        vrs = (c_uint * n)(*[self.file.variables[v].vr for v, _ in pairs])
-        buf = (self._ctype[vtype] * n)()
-        fn = self._raw[vtype][0]
-        comp = self.fmu.component
-        fname = self._names[vtype][0]
-        inst = self.name
-        slots = [s for _, s in pairs]
-        extra = () if self.fmi == 2 else (n,)  # FMI 3 also passes nValues
-        conv = {"Float64": float, "Int32": lambda x: int(round(x)), "Boolean": lambda x: x != 0.0}[vtype]
-        if vtype == "Float64" and n == 1:
-            s0 = slots[0]
+        fn, fname = self._raw(vtype, "Set")
+        items = self._items(pairs)
+        return make_setter(fn, self.fmu.component, self.fmi, vtype, items, bus, bus64, self.name, fname,
+                           on_change)
 
-            def set1(_t: float = 0.0) -> None:
-                buf[0] = bus[s0]
-                st = fn(comp, vrs, 1, buf, *extra)
-                if st > 1:
-                    raise CallFailed(inst, fname, st)
-
-            return set1
-        idx = list(enumerate(slots))
-
-        def setn(_t: float = 0.0) -> None:
-            for i, s in idx:
-                buf[i] = conv(bus[s])
-            st = fn(comp, vrs, n, buf, *extra)
-            if st > 1:
-                raise CallFailed(inst, fname, st)
-
-        return setn
-
-    def make_getter(self, vtype: str, pairs: list[tuple[str, int]], bus: ctypes.Array) -> Callable[[float], None]:
+    def make_getter(
+        self, vtype: str, pairs: Sequence[tuple[str, int]], bus: ctypes.Array, bus64: Bus64 | None = None
+    ) -> Callable[[float], None]:
         """A closure that calls fmiGet<type> once and leaves the values in their bus slots.
 
         Float64 variables must occupy consecutive slots: they are read in place.
         """
-        n = len(pairs)
-        vrs = (c_uint * n)(*[self.file.variables[v].vr for v, _ in pairs])
-        fn = self._raw[vtype][1]
-        comp = self.fmu.component
-        fname = self._names[vtype][1]
-        inst = self.name
-        slots = [s for _, s in pairs]
-        extra = () if self.fmi == 2 else (n,)  # FMI 3 also passes nValues
-        if vtype == "Float64":
-            first = slots[0]
-            if slots != list(range(first, first + n)):
-                raise AssertionError("Float64 outputs of one instance must use consecutive bus slots")
-            view = (c_double * n).from_buffer(bus, first * ctypes.sizeof(c_double))
+        fn, fname = self._raw(vtype, "Get")
+        return make_getter(fn, self.fmu.component, self.fmi, vtype, self._items(pairs), bus, bus64,
+                           self.name, fname)
 
-            def getf(_t: float = 0.0) -> None:
-                st = fn(comp, vrs, n, view, *extra)
-                if st > 1:
-                    raise CallFailed(inst, fname, st)
+    def _items(self, pairs: Sequence[tuple[str, int]]) -> list[Item]:
+        return [(self.file.variables[v].vr, self.size(v), s) for v, s in pairs]
 
-            getf.keep = view  # type: ignore[attr-defined]
-            return getf
-        buf = (self._ctype[vtype] * n)()
-        idx = list(enumerate(slots))
+    def make_stepper(self, step_size: float, termination: Termination, substeps: int = 1) -> Callable[[float], None]:
+        """A closure ``do_step(t)`` that advances a co-simulation FMU from t to t + step_size.
 
-        def getn(_t: float = 0.0) -> None:
-            st = fn(comp, vrs, n, buf, *extra)
-            if st > 1:
-                raise CallFailed(inst, fname, st)
-            for i, s in idx:
-                bus[s] = buf[i]
-
-        return getn
-
-    def make_stepper(self, step_size: float) -> Callable[[float], None]:
-        """A closure ``do_step(t)`` that advances the FMU from t to t + step_size."""
+        With ``substeps`` > 1 the FMU makes that many doSteps of ``step_size / substeps`` (inputs
+        held). A termination request is recorded in ``termination`` (the closure then returns
+        normally); a discard without termination, an error or a fatal status raise `CallFailed`.
+        """
         comp = self.fmu.component
         inst = self.name
         h = float(step_size)
+        n_sub = int(substeps)
+        hs = h / n_sub
         if self.fmi == 2:
             fn = self.fmu._functions["fmi2DoStep"]
+            get_bool = self.fmu._functions["fmi2GetBooleanStatus"]
+            get_real = self.fmu._functions["fmi2GetRealStatus"]
+            flag = c_int(0)
+            last = c_double(0.0)
 
-            def step2(t: float) -> None:
-                st = fn(comp, t, h, 1)
-                if st > 1:
-                    raise CallFailed(inst, "fmi2DoStep", st)
+            def discarded(t: float, hh: float) -> bool:
+                """After fmi2Discard: True (and recorded) when the FMU asks to terminate."""
+                flag.value = 0
+                if get_bool(comp, _FMI2_TERMINATED, byref(flag)) > 1 or not flag.value:
+                    return False
+                reached = t + hh
+                if get_real(comp, _FMI2_LAST_SUCCESSFUL_TIME, byref(last)) <= 1:
+                    reached = last.value
+                termination.request(inst, "fmi2DoStep", reached,
+                                    "fmi2DoStep returned fmi2Discard with fmi2Terminated = fmi2True")
+                return True
 
-            return step2
+            if n_sub == 1:
+                def step2(t: float) -> None:
+                    st = fn(comp, t, h, 1)
+                    if st > 1:
+                        if st == 2 and discarded(t, h):
+                            return
+                        raise CallFailed(inst, "fmi2DoStep", st)
+
+                return step2
+
+            def step2n(t: float) -> None:
+                for i in range(n_sub):
+                    ti = t + i * hs
+                    st = fn(comp, ti, hs, 1)
+                    if st > 1:
+                        if st == 2 and discarded(ti, hs):
+                            return
+                        raise CallFailed(inst, "fmi2DoStep", st)
+
+            return step2n
         fn = self.fmu._functions["fmi3DoStep"]
         event = c_bool(False)
         term = c_bool(False)
@@ -371,12 +430,34 @@ class FmuInstance:
         last = c_double(0.0)
         pe, pt, pr, pl = byref(event), byref(term), byref(early), byref(last)
 
-        def step3(t: float) -> None:
-            st = fn(comp, t, h, True, pe, pt, pr, pl)
-            if st > 1:
-                raise CallFailed(inst, "fmi3DoStep", st)
+        def stopped(ti: float, hh: float) -> bool:
             if term.value:
-                raise CallFailed(inst, "fmi3DoStep (terminateSimulation requested)", 4)
+                reached = last.value if early.value else ti + hh
+                termination.request(inst, "fmi3DoStep", reached,
+                                    "fmi3DoStep returned terminateSimulation = fmi3True")
+                return True
+            if early.value:
+                raise CallFailed(inst, f"fmi3DoStep (returned early at t = {last.value:.9g} s although "
+                                 "early return was not allowed)", 3)
+            return False
 
-        return step3
+        if n_sub == 1:
+            def step3(t: float) -> None:
+                st = fn(comp, t, h, True, pe, pt, pr, pl)
+                if st > 1:
+                    raise CallFailed(inst, "fmi3DoStep", st)
+                if term.value or early.value:
+                    stopped(t, h)
 
+            return step3
+
+        def step3n(t: float) -> None:
+            for i in range(n_sub):
+                ti = t + i * hs
+                st = fn(comp, ti, hs, True, pe, pt, pr, pl)
+                if st > 1:
+                    raise CallFailed(inst, "fmi3DoStep", st)
+                if (term.value or early.value) and stopped(ti, hs):
+                    return
+
+        return step3n

@@ -3,16 +3,21 @@
 Per communication step k (t_k = t0 + k Ts):
 
 1. **communication point** -- for every node of `DependencyGraph.communication_order` (FMUs whose
-   outputs depend directly on a driven input, and the controller port) in signal-flow order: set
-   its inputs from the signal bus and read its outputs; the controller port gets the measured
-   signals at t_k and returns the commands held over [t_k, t_k + Ts) (zero-order hold);
+   outputs depend directly on a driven input, algebraic loops solved by iteration, and the
+   controller port) in signal-flow order: set its inputs from the signal bus and read its outputs;
+   the controller port gets the measured signals at t_k and returns the commands held over
+   [t_k, t_k + Ts) (zero-order hold);
 2. record (every ``record_every``-th point);
-3. **step** -- Jacobi: set the inputs of all remaining FMUs, then doStep every FMU from the same
+3. **step** -- Jacobi: set the inputs of all remaining FMUs, then step every FMU from the same
    t_k values and read its outputs; Gauss-Seidel: for each FMU in `gauss_seidel_order`: set its
-   inputs from the newest bus values (outputs at t_{k+1} of the FMUs already stepped), doStep, read.
+   inputs from the newest bus values (outputs at t_{k+1} of the FMUs already stepped), step, read.
+   A co-simulation FMU steps with fmiDoStep (N times per communication step when it runs at its
+   own rate); a model-exchange FMU is integrated over the step by its own solver.
 
-The signal bus is one ctypes ``c_double`` array (numpy view `Master.bus`) with a slot per used
-output and per controller command; FMU Float64 outputs are read into it in place.
+The signal bus (`cosim.signal_bus.SignalBus`) is one ctypes ``c_double`` array (numpy view
+`Master.bus`) with a slot per used output value and per controller command; FMU Float64 outputs
+are read into it in place. When an FMU asks to end the simulation the run ends cleanly at the
+communication point it reached (`cosim.instance.Termination`).
 """
 
 from __future__ import annotations
@@ -22,21 +27,24 @@ import shutil
 import tempfile
 import time as _time
 import zipfile
-from collections import defaultdict
 from collections.abc import Callable
-from ctypes import c_double
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from cosim.errors import CosimError, PortError, StepError
-from cosim.fmu_file import FmuFile
+from cosim.fmu_file import MODEL_EXCHANGE, FmuFile
 from cosim.graph import DependencyGraph
-from cosim.instance import CallFailed, FmuInstance
+from cosim.instance import CallFailed, FmuInstance, Termination
+from cosim.loops import LoopError, LoopSolver
+from cosim.me_link import MeLink
 from cosim.port import ControllerPort
 from cosim.recording import RunResult
-from cosim.system import PORT_NAME, CheckedSystem, System, split_ref
+from cosim.run_metadata import run_metadata
+from cosim.schedule import Schedule, build_schedule, final_point_calls
+from cosim.signal_bus import SignalBus
+from cosim.system import CheckedSystem, System
 
 logger = logging.getLogger(__name__)
 
@@ -119,54 +127,53 @@ class Master:
                 with zipfile.ZipFile(fmu.path) as archive:  # members checked by FmuFile.open
                     archive.extractall(folder)
                 extracted[fmu.sha256] = folder
-            self.instances[name] = FmuInstance(name, fmu, folder, logging_on=self.fmu_logging)
+            drive = self.checked.drives[name]
+            self.instances[name] = FmuInstance(name, fmu, folder, logging_on=self.fmu_logging,
+                                               interface=drive.interface, shapes=self.checked.shapes.get(name))
 
     def _build(self) -> None:
-        sysdef = self.checked.system
-        files = self.checked.files
-        # variables each instance must read: sources of connections, measured, recorded
-        reads: dict[str, list[str]] = defaultdict(list)
-        for ref in [c.source for c in sysdef.connections] + list(sysdef.measured.values()) + list(sysdef.recorded):
-            inst, var = split_ref(ref, "variable")
-            if var not in reads[inst]:
-                reads[inst].append(var)
-        slot: dict[str, int] = {}
-        n = 0
-        self._reads: dict[str, dict[str, list[tuple[str, int]]]] = {}
-        for inst in files:
-            by_type: dict[str, list[tuple[str, int]]] = defaultdict(list)
-            for var in sorted(reads.get(inst, []), key=lambda v: (files[inst].variables[v].type, files[inst].variables[v].vr)):
-                by_type[files[inst].variables[var].type].append((var, n))
-                slot[f"{inst}.{var}"] = n
-                n += 1
-            self._reads[inst] = dict(by_type)
-        self.command_names = list(sysdef.commands)
-        self._cmd0 = n
-        for sig in self.command_names:
-            slot[f"{PORT_NAME}.{sig}"] = n
-            n += 1
-        self.slot = slot
-        self._bus_c = (c_double * max(n, 1))()
-        self.bus = np.frombuffer(self._bus_c, dtype=np.float64)
-        # inputs each instance must set: connection targets and command targets
-        sources: dict[str, str] = {c.target: c.source for c in sysdef.connections}
-        for sig, ref in sysdef.commands.items():
-            sources[ref] = f"{PORT_NAME}.{sig}"
-        writes: dict[str, dict[str, list[tuple[str, int]]]] = defaultdict(lambda: defaultdict(list))
-        self._sources: dict[str, set[str]] = defaultdict(set)
-        for target, source in sources.items():
-            inst, var = split_ref(target, "target")
-            self._sources[inst].add(split_ref(source, "source")[0])
-            writes[inst][files[inst].variables[var].type].append((var, slot[source]))
+        layout = SignalBus(self.checked)
+        self.layout = layout
+        self.slot = layout.slot
+        self._bus_c = layout.bus_c
+        self.bus = layout.bus
+        self.command_names = layout.command_names
+        self._cmd0 = layout.command_start
+        self._sources = layout.sources
+        self.termination = Termination()
+        h = self.settings.step_size
         self.setters: dict[str, list[Callable[[float], None]]] = {}
         self.getters: dict[str, list[Callable[[float], None]]] = {}
         self.steppers: dict[str, Callable[[float], None]] = {}
+        #: model-exchange instances and their integrators
+        self.me: dict[str, MeLink] = {}
+        bus64 = layout.bus64
         for name, inst in self.instances.items():
-            self.setters[name] = [inst.make_setter(t, p, self._bus_c) for t, p in writes.get(name, {}).items()]
-            self.getters[name] = [inst.make_getter(t, p, self._bus_c) for t, p in self._reads.get(name, {}).items()]
-            self.steppers[name] = inst.make_stepper(self.settings.step_size)
-        self.record_columns = list(sysdef.recorded) + [f"{PORT_NAME}.{s}" for s in self.command_names]
-        self._record_slots = np.array([slot[c] for c in self.record_columns], dtype=np.intp)
+            drive = self.checked.drives[name]
+            writes = layout.writes.get(name, {})
+            self.getters[name] = [inst.make_getter(t, p, self._bus_c, bus64)
+                                  for t, p in layout.reads.get(name, {}).items()]
+            if drive.interface == MODEL_EXCHANGE:
+                link = MeLink(inst, drive, h, self.termination, self.settings.start_time)
+                self.me[name] = link
+                self.setters[name] = link.make_setters(writes, self._bus_c, bus64)
+                self.steppers[name] = link.stepper
+            else:
+                self.setters[name] = [inst.make_setter(t, p, self._bus_c, bus64) for t, p in writes.items()]
+                self.steppers[name] = inst.make_stepper(h, self.termination, drive.substeps)
+        self.loop_solvers: dict[str, LoopSolver] = {}
+        for loop in self.graph.loops:
+            calls = [f for m in loop.members for f in self.setters[m] + self.getters[m]]
+            slots = []
+            for c in loop.torn:
+                first = layout.slot_of(c.source)
+                slots.extend(range(first, first + self.instances[c.source.split(".", 1)[0]].size(
+                    c.source.split(".", 1)[1])))
+            solver = LoopSolver(loop.name, calls, self.bus, slots, self.settings.loop_tolerance)
+            for m in loop.members:
+                self.loop_solvers[m] = solver
+        self.record_columns = layout.record_columns
+        self._record_slots = layout.record_slots
 
     # -- running ------------------------------------------------------------------------------
     def _initialize(self) -> None:
@@ -179,77 +186,29 @@ class Master:
             for inst in self.instances.values():
                 inst.reset()
                 inst.failed_status = 0
+        self.termination.clear()
         self.bus[:] = 0.0
         for name, inst in self.instances.items():
             inst.initialize(self.checked.starts.get(name, {}), s.start_time, s.stop_time)
+        for name, link in self.me.items():
+            link.start(s.start_time)
+        for solver in set(self.loop_solvers.values()):
+            solver.reset()
         for name in self.instances:
             for g in self.getters[name]:
                 g(s.start_time)
         # every parameter's value after initialisation, for the run metadata
         self._parameters = {
-            name: inst.read([v.name for v in inst.file.variables.values() if v.causality == "parameter"])
+            name: inst.read([v.name for v in inst.file.variables.values()
+                             if v.causality in ("parameter", "structuralParameter")])
             for name, inst in self.instances.items()
         }
         self._runs += 1
 
-    def _schedule(self, skip_redundant: bool) -> tuple[list, list, list, list, list, list]:
-        """The call lists of one step.
-
-        Returns ``(first_before, first_after, before, after, pre, steps)``: the communication-point
-        calls before and after the controller exchange for the first point (everything) and for
-        the following ones, the Jacobi input setters run before stepping, and the stepping list
-        (Jacobi: ``(do_step, getters)``; Gauss-Seidel: ``(do_step, setters, getters)``).
-
-        Gauss-Seidel leaves out, from the second communication point on, what cannot have changed
-        since the FMU's own step: an FMU whose driven inputs all come from FMUs stepped before it
-        (e.g. the sensors after the plant) already holds consistent outputs at t_k, so it is not
-        re-evaluated at the communication point; an FMU fed only by the controller or by such FMUs
-        (the amplifiers) does not get the same inputs set again before its step.
-        """
-        order = self.graph.communication_order
-        comm = set(order)
-        gs = self.graph.gauss_seidel_order
-        pos = {n: i for i, n in enumerate(gs)}
-        jacobi = self.settings.algorithm == "jacobi"
-
-        def calls(nodes: list[str]) -> tuple[list, list]:
-            before: list = []
-            after: list = []
-            seen_port = False
-            for node in nodes:
-                if node == PORT_NAME:
-                    seen_port = True
-                    continue
-                (after if seen_port else before).extend(self.setters[node] + self.getters[node])
-            return before, after
-
-        first_before, first_after = calls(order)
-        needed = list(order)
-        if skip_redundant and not jacobi:
-            keep: set[str] = set()
-            for node in order:
-                srcs = self._sources.get(node, set())
-                if node == PORT_NAME or any(
-                    src == PORT_NAME or src in keep or src == node or pos.get(src, -1) > pos[node]
-                    for src in srcs
-                ):
-                    keep.add(node)
-            needed = [n for n in order if n in keep]
-        before, after = calls(needed)
-        in_a = set(needed)
-        if jacobi:
-            pre = [f for n in self.instances if n not in comm for f in self.setters[n]]
-            steps = [(self.steppers[n], [] if n in comm else self.getters[n]) for n in self.instances]
-        else:
-            pre = []
-            steps = []
-            for n in gs:
-                srcs = self._sources.get(n, set())
-                must_set = (not skip_redundant or n not in in_a
-                            or any(pos.get(src, len(gs)) < pos[n] for src in srcs if src != PORT_NAME))
-                steps.append((self.steppers[n], self.setters[n] if must_set else [], self.getters[n]))
-        logger.debug("communication point: first %s, then %s", order, needed)
-        return first_before, first_after, before, after, pre, steps
+    def _schedule(self, skip_redundant: bool) -> Schedule:
+        """The call lists of one step (see `cosim.schedule.build_schedule`)."""
+        return build_schedule(self.graph, list(self.instances), self.setters, self.getters, self.steppers,
+                              self.loop_solvers, self._sources, self.settings.algorithm, skip_redundant)
 
     def _bind_port(self, port: ControllerPort | None) -> tuple[np.ndarray, np.ndarray, Any]:
         sysdef = self.checked.system
@@ -277,7 +236,7 @@ class Master:
                 f"the controller was designed for Ts = {ts} s but the system steps with "
                 f"{self.settings.step_size} s; use the same sampling period"
             )
-        meas_slots = np.array([self.slot[sysdef.measured[m]] for m in port.measured], dtype=np.intp)
+        meas_slots = np.array([self.layout.slot_of(sysdef.measured[m]) for m in port.measured], dtype=np.intp)
         cmd_slots = np.array([self._cmd0 + self.command_names.index(c) for c in port.commands], dtype=np.intp)
         return meas_slots, cmd_slots, port
 
@@ -305,17 +264,21 @@ class Master:
         metadata : dict, optional
             Extra entries for ``run.json`` (scenario, controller name, seeds ...).
         skip_redundant : bool
-            Skip FMI calls whose inputs cannot have changed (see `Master._schedule`); False makes
-            every call (the results are the same, a test checks it).
+            Skip FMI calls whose inputs cannot have changed (see `cosim.schedule.build_schedule`);
+            False makes every call (the results are the same, a test checks it).
 
         Returns
         -------
         RunResult
+            When an FMU asked to terminate, ``result.termination`` says who and when and the data
+            ends at the last communication point reached.
 
         Raises
         ------
         StepError
             An FMU failed; ``.result`` holds (and ``out_dir`` receives) the data up to the failure.
+        LoopError
+            An algebraic loop did not converge (``.result`` as for StepError).
         """
         s = self.settings
         h = s.step_size
@@ -328,9 +291,13 @@ class Master:
             )
         n_steps = int(round(span / h))
         every = int(s.record_every)
-        n_rows = n_steps // every + 1
+        n_rows = n_steps // every + 2  # + a final row when an FMU terminates between grid rows
         meas_slots, cmd_slots, port = self._bind_port(port)
         rec = np.zeros((n_rows, len(self._record_slots)))
+        exact = self.layout.exact_columns
+        exact_slots = np.array([slot for _, slot, _ in exact], dtype=np.intp)
+        rec64 = np.zeros((n_rows, len(exact)), dtype=np.int64)
+        bus64 = np.frombuffer(self.layout.bus64.signed, dtype=np.int64) if exact else None
         times = s.start_time + np.arange(n_rows) * (every * h)
         bus = self.bus
         measured = np.zeros(len(meas_slots))
@@ -338,24 +305,21 @@ class Master:
         cmd_contig = len(cmd_slots) > 0 and bool(np.all(np.diff(cmd_slots) == 1))
         c0 = int(cmd_slots[0]) if len(cmd_slots) else 0
         c1 = c0 + len(cmd_slots)
-        full_before, full_after, before, after, pre, steps = self._schedule(skip_redundant)
+        plan = self._schedule(skip_redundant)
+        full_before, full_after = plan.first_before, plan.first_after
+        before, after, step_ops = plan.before, plan.after, plan.step_ops
         if port is not None:
             port.reset()
         exchange = port.exchange if port is not None else None
         rec_slots = self._record_slots
+        termination = self.termination
         t0 = s.start_time
         k = 0
         t = t0
         row = 0
         report = max(1, n_steps // 200)
-        failure: StepError | None = None
+        failure: StepError | LoopError | None = None
         other: BaseException | None = None
-        # one flat list of calls per step (set inputs, doStep, read outputs, in order)
-        jacobi = s.algorithm == "jacobi"
-        if jacobi:
-            step_ops = list(pre) + [f for stepper, gets in steps for f in [stepper, *gets]]
-        else:
-            step_ops = [f for stepper, sets, gets in steps for f in [*sets, stepper, *gets]]
         wall0 = _time.perf_counter()
         try:
             self._initialize()
@@ -378,12 +342,17 @@ class Master:
                         f(t)
                 if k % every == 0:
                     np.take(bus, rec_slots, out=rec[row])
+                    if exact:
+                        np.take(bus64, exact_slots, out=rec64[row])
                     row += 1
                 if k >= n_steps:
                     break
                 for f in step_ops:
                     f(t)
                 k += 1
+                if termination.requested:
+                    row = self._final_point(t0 + k * h, k % every == 0, rec, rec64, bus64, exact_slots, times, row)
+                    break
                 if progress is not None and k % report == 0:
                     progress(k, n_steps)
         except CallFailed as exc:
@@ -391,18 +360,28 @@ class Master:
             inst.failed_status = max(inst.failed_status, exc.status)
             failure = StepError(exc.instance, exc.function, exc.status, t, k, list(inst.log))
             logger.error("%s", failure)
+        except LoopError as exc:
+            exc.step = k
+            failure = exc
+            logger.error("%s", failure)
         except BaseException as exc:  # controller error, Ctrl-C ...: keep what was recorded
             other = exc
         wall = _time.perf_counter() - wall0
         if progress is not None and failure is None and other is None:
-            progress(n_steps, n_steps)
+            progress(k, n_steps)
         result = RunResult(
             time=times[:row].copy(),
             columns=list(self.record_columns),
             data=rec[:row].copy(),
-            metadata=self._metadata(port, n_steps, k, wall, failure, metadata),
+            metadata=run_metadata(self, port, n_steps, k, wall, failure, metadata),
             complete=failure is None and other is None,
+            exact={self.record_columns[c]: (rec64[:row, j].view(np.uint64) if vtype == "UInt64"
+                                            else rec64[:row, j]).copy()
+                   for j, (c, _, vtype) in enumerate(exact)},
+            column_types=dict(self.layout.column_types),
         )
+        if termination.requested:
+            result.termination = termination.as_dict()
         if other is not None:
             result.metadata["interrupted"] = f"{type(other).__name__}: {other} at t = {t:.6g} s (step {k})"
         if out_dir is not None:
@@ -415,64 +394,23 @@ class Master:
             raise failure
         return result
 
-    def _metadata(
-        self,
-        port: ControllerPort | None,
-        n_steps: int,
-        k: int,
-        wall: float,
-        failure: StepError | None,
-        extra: dict[str, Any] | None,
-    ) -> dict[str, Any]:
-        """The ``run.json`` contents (see `cosim.recording`)."""
-        s = self.settings
-        sysdef = self.checked.system
-        fmus = {}
-        for name, fmu in self.checked.files.items():
-            fmus[name] = {
-                "fmu": sysdef.components[name].fmu,
-                "file": str(fmu.path),
-                "model_name": fmu.model_name,
-                "fmi_version": fmu.model_description.fmiVersion,
-                "sha256": fmu.sha256,
-                "start_values": self.checked.starts.get(name, {}),
-                "parameters": getattr(self, "_parameters", {}).get(name, {}),
-            }
-        seeds = {f"{n}.{v}": val for n, st in self.checked.starts.items() for v, val in st.items()
-                 if v == "seed" or v.endswith(".seed")}
-        meta: dict[str, Any] = {
-            "system": sysdef.name,
-            "package_version": _package_version(),
-            "master": {
-                "algorithm": s.algorithm,
-                "step_size": s.step_size,
-                "start_time": s.start_time,
-                "stop_time": s.start_time + n_steps * s.step_size,
-                "record_every": s.record_every,
-                "communication_order": self.graph.communication_order,
-                "gauss_seidel_order": self.graph.gauss_seidel_order,
-            },
-            "fmus": fmus,
-            "connections": [[c.source, c.target] for c in sysdef.connections],
-            "controller": {
-                "type": type(port).__name__ if port is not None else None,
-                "measured": sysdef.measured,
-                "commands": sysdef.commands,
-            },
-            "seeds": seeds,
-            "steps_done": k,
-            "wall_time_s": wall,
-            "us_per_step": 1e6 * wall / max(k, 1),
-            "real_time_factor": (k * s.step_size) / wall if wall > 0 else None,
-        }
-        if failure is not None:
-            meta["failure"] = {
-                "instance": failure.instance, "function": failure.function, "status": failure.status,
-                "time": failure.time, "step": failure.step, "fmu_log": failure.fmu_log,
-            }
-        if extra:
-            meta.update(extra)
-        return meta
+    def _final_point(self, t: float, on_grid: bool, rec: np.ndarray, rec64: np.ndarray, bus64: Any,
+                     exact_slots: np.ndarray, times: np.ndarray, row: int) -> int:
+        """After a termination request during the step to ``t``: bring every output to ``t``
+        (without the controller) and record a last row when the FMU reached ``t``."""
+        term = self.termination
+        if term.time < t - 1e-9 * self.settings.step_size:
+            logger.info("FMU '%s' stopped at t = %.9g s, before the communication point %.9g s: the "
+                        "results end at the previous point", term.instance, term.time, t)
+            return row
+        for f in final_point_calls(self.graph, self.setters, self.getters, term.instance):
+            f(t)
+        del on_grid  # the last point is recorded even off the recording grid
+        np.take(self.bus, self._record_slots, out=rec[row])
+        if bus64 is not None:
+            np.take(bus64, exact_slots, out=rec64[row])
+        times[row] = t
+        return row + 1
 
     # -- teardown -------------------------------------------------------------------------------
     def use_start_values(self, system: System) -> None:
@@ -484,10 +422,17 @@ class Master:
         """
         checked = CheckedSystem(system, self.checked.files)
         checked.validate()
+        if checked.shapes != self.checked.shapes:
+            raise CosimError(
+                f"system '{system.name}': these start values change structural parameters and with them "
+                "the shapes of array variables; create a new Master for them"
+            )
         self.checked.starts = checked.starts
 
     def close(self) -> None:
         """Terminate and free every instance and delete the extracted FMUs."""
+        for link in getattr(self, "me", {}).values():
+            link.close()
         for inst in self.instances.values():
             inst.terminate()
             inst.free()

@@ -1,7 +1,9 @@
 """Recorded results of a run and their files.
 
-A run folder holds ``results.npz`` (one float64 array per recorded column, plus ``time``; Boolean
-and Int32 signals are stored as float64, their declared types are in the metadata) and
+A run folder holds ``results.npz`` (one array per recorded column, plus ``time``: float64, except
+64-bit integer columns (Int64, UInt64, FMI 3 Enumeration), which are stored exactly as int64 /
+uint64; Boolean and the other integer types are stored as float64, exactly; every column's declared
+type is in ``run.json`` under ``column_types``) and
 ``run.json`` (FMU names and sha256 checksums, start values, seeds, package version, master
 settings, timing, outcome). Both are written to a temporary file first and moved into place with
 ``os.replace``, so a killed run never leaves a half-written file.
@@ -43,7 +45,13 @@ class RunResult:
     metadata : dict
         See the module docstring.
     complete : bool
-        False when the run stopped early (the data ends at the failure).
+        False when the run stopped early because of a failure (the data ends at the failure).
+    exact : dict of str to numpy.ndarray
+        64-bit integer columns, exactly (int64 / uint64); ``data`` holds them rounded to float64.
+    column_types : dict of str to str
+        Declared FMI type of every column.
+    termination : dict or None
+        Set when an FMU asked to end the simulation: ``instance``, ``function``, ``time``, ``reason``.
     """
 
     time: np.ndarray
@@ -51,11 +59,17 @@ class RunResult:
     data: np.ndarray
     metadata: dict[str, Any] = field(default_factory=dict)
     complete: bool = True
+    exact: dict[str, np.ndarray] = field(default_factory=dict)
+    column_types: dict[str, str] = field(default_factory=dict)
+    termination: dict[str, Any] | None = None
 
     def __getitem__(self, column: str) -> np.ndarray:
-        """The recorded series ``column`` (``"time"`` gives the time axis)."""
+        """The recorded series ``column`` (``"time"`` gives the time axis; 64-bit integer columns
+        come back exactly, as int64 / uint64)."""
         if column == "time":
             return self.time
+        if column in self.exact:
+            return self.exact[column]
         try:
             return self.data[:, self.columns.index(column)]
         except ValueError:
@@ -73,11 +87,15 @@ class RunResult:
         folder.mkdir(parents=True, exist_ok=True)
         arrays = {"time": self.time}
         for i, name in enumerate(self.columns):
-            arrays[name] = self.data[:, i]
+            arrays[name] = self.exact.get(name, self.data[:, i])
         atomic_write(folder / RESULTS_FILE, lambda f: np.savez(f, **arrays), binary=True)
         meta = dict(self.metadata)
         meta["complete"] = self.complete
         meta["columns"] = list(self.columns)
+        if self.column_types:
+            meta["column_types"] = dict(self.column_types)
+        if self.termination is not None:
+            meta["termination"] = dict(self.termination)
         meta["rows"] = int(len(self.time))
         atomic_write(
             folder / METADATA_FILE,
@@ -96,10 +114,14 @@ def load_run(folder: str | Path) -> RunResult:
         with np.load(folder / RESULTS_FILE) as npz:
             time = npz["time"]
             cols = list(meta["columns"])
-            data = np.column_stack([npz[c] for c in cols]) if cols else np.empty((len(time), 0))
+            series = {c: npz[c] for c in cols}
+        exact = {c: a for c, a in series.items() if a.dtype.kind in "iu" and a.dtype.itemsize == 8}
+        data = (np.column_stack([a.astype(np.float64) for a in series.values()]) if cols
+                else np.empty((len(time), 0)))
     except (OSError, KeyError, ValueError) as exc:
         raise CosimError(f"{folder} is not a readable run folder ({exc})") from exc
-    return RunResult(time, cols, data, meta, bool(meta.get("complete", True)))
+    return RunResult(time, cols, data, meta, bool(meta.get("complete", True)), exact,
+                     dict(meta.get("column_types", {})), meta.get("termination"))
 
 
 def atomic_write(path: Path, write: Callable[[Any], Any], binary: bool) -> None:

@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from cosim.errors import FmuFileError, SystemDefinitionError
-from cosim.fmu_file import SIGNAL_TYPES, FmuFile, VariableInfo
+from cosim.fmu_file import FmuFile
 
 logger = logging.getLogger(__name__)
 
@@ -34,14 +34,32 @@ ALGORITHMS = ("gauss-seidel", "jacobi")
 PORT_NAME = "port"
 
 
+#: Keys of `Component.options`: how an instance is driven (see docs/systems.md).
+COMPONENT_OPTIONS = ("interface", "solver", "method", "rtol", "atol", "step_size")
+LOOP_POLICIES = ("refuse", "solve")
+
+
 @dataclass
 class Component:
-    """One FMU instance of a system."""
+    """One FMU instance of a system.
+
+    Attributes
+    ----------
+    name, fmu, fmi, start
+        Instance name, FMU path or built-in model name, FMI version of a built-in model, start values.
+    options : dict
+        How the instance is driven (every key optional): ``interface`` (``"co-simulation"`` or
+        ``"model-exchange"``; default co-simulation when the FMU has both), ``solver`` (model
+        exchange: ``"cvode"`` or ``"euler"``), ``method`` (CVode: ``"bdf"`` or ``"adams"``),
+        ``rtol``, ``atol`` (CVode tolerances), ``step_size`` (co-simulation: the instance's own
+        step, an integer divisor of the communication step; Euler: its fixed step).
+    """
 
     name: str
     fmu: str
     fmi: int | None = None
     start: dict[str, Any] = field(default_factory=dict)
+    options: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -71,6 +89,12 @@ class MasterSettings:
         Explicit Gauss-Seidel stepping order (instance names), overriding the derived one.
     record_every : int
         Record every k-th communication point.
+    loops : str
+        ``"refuse"`` (default): an algebraic loop is a definition error; ``"solve"``: its inputs
+        are iterated at each communication point (`cosim.loops`).
+    loop_tolerance : float
+        Convergence test of ``"solve"``: every iterated input changes by less than
+        ``loop_tolerance * max(|u|, 1)``.
     """
 
     step_size: float
@@ -79,6 +103,8 @@ class MasterSettings:
     algorithm: str = "gauss-seidel"
     order: list[str] | None = None
     record_every: int = 1
+    loops: str = "refuse"
+    loop_tolerance: float = 1e-10
 
 
 def split_ref(ref: str, what: str) -> tuple[str, str]:
@@ -98,7 +124,7 @@ class System:
     ----------
     name : str
         Name of the system (used for run folders and metadata).
-    step_size, stop_time, start_time, algorithm, order, record_every
+    step_size, stop_time, start_time, algorithm, order, record_every, loops, loop_tolerance
         See `MasterSettings`.
     base_dir : path, optional
         Folder relative FMU paths are resolved against (the TOML file's folder).
@@ -114,9 +140,12 @@ class System:
         order: list[str] | None = None,
         record_every: int = 1,
         base_dir: str | Path | None = None,
+        loops: str = "refuse",
+        loop_tolerance: float = 1e-10,
     ) -> None:
         self.name = name
-        self.settings = MasterSettings(step_size, stop_time, start_time, algorithm, order, record_every)
+        self.settings = MasterSettings(step_size, stop_time, start_time, algorithm, order, record_every,
+                                       loops, loop_tolerance)
         self.base_dir = Path(base_dir) if base_dir is not None else Path.cwd()
         self.components: dict[str, Component] = {}
         self.connections: list[Connection] = []
@@ -127,9 +156,18 @@ class System:
 
     # -- builder API -----------------------------------------------------------------------
     def add_fmu(
-        self, name: str, fmu: str | Path, start: dict[str, Any] | None = None, fmi: int | None = None
+        self,
+        name: str,
+        fmu: str | Path,
+        start: dict[str, Any] | None = None,
+        fmi: int | None = None,
+        **options: Any,
     ) -> "System":
-        """Add an FMU instance ``name`` from a ``.fmu`` path or a built-in model name."""
+        """Add an FMU instance ``name`` from a ``.fmu`` path or a built-in model name.
+
+        ``options`` are the keys of `Component.options` (``interface``, ``solver``, ``method``,
+        ``rtol``, ``atol``, ``step_size``); they are checked against the FMU by `check`.
+        """
         if not name or "." in name or name == PORT_NAME:
             raise SystemDefinitionError(
                 f"instance name {name!r} is invalid: use a non-empty name without dots, not "
@@ -139,7 +177,7 @@ class System:
             raise SystemDefinitionError(f"instance '{name}' is declared twice; rename one of them")
         if fmi not in (None, 2, 3):
             raise SystemDefinitionError(f"instance '{name}': fmi = {fmi!r}; use 2 or 3")
-        self.components[name] = Component(name, str(fmu), fmi, dict(start or {}))
+        self.components[name] = Component(name, str(fmu), fmi, dict(start or {}), _options(name, options))
         return self
 
     def set_start(self, ref: str, value: Any) -> "System":
@@ -183,6 +221,7 @@ class System:
         variables: dict[str, str | None],
         start: dict[str, Any] | None = None,
         fmi: int | None = None,
+        **options: Any,
     ) -> "System":
         """Swap the FMU of instance ``name`` for another one (e.g. a third-party sensor).
 
@@ -226,7 +265,7 @@ class System:
                 table[sig] = new
         self.recorded = [r for r in (rename(ref, "recorded variable") for ref in self.recorded) if r is not None]
         self.connections = conns
-        self.components[name] = Component(name, str(fmu), fmi, dict(start or {}))
+        self.components[name] = Component(name, str(fmu), fmi, dict(start or {}), _options(name, options))
         return self
 
     def copy(self) -> "System":
@@ -272,6 +311,15 @@ class System:
             Any inconsistency, with a message naming the instances and variables.
         """
         s = self.settings
+        if s.loops not in LOOP_POLICIES:
+            raise SystemDefinitionError(
+                f"system '{self.name}': loops = {s.loops!r} unknown; use one of {LOOP_POLICIES}"
+            )
+        if not (isinstance(s.loop_tolerance, (int, float)) and not isinstance(s.loop_tolerance, bool)
+                and 0.0 < s.loop_tolerance < 1.0):
+            raise SystemDefinitionError(
+                f"system '{self.name}': loop_tolerance = {s.loop_tolerance!r} must be a number in (0, 1)"
+            )
         if s.algorithm not in ALGORITHMS:
             raise SystemDefinitionError(
                 f"system '{self.name}': algorithm {s.algorithm!r} unknown; use one of {ALGORITHMS}"
@@ -289,7 +337,10 @@ class System:
         files: dict[str, FmuFile] = {}
         for comp in self.components.values():
             path = self.resolve_fmu(comp)
-            fmu = FmuFile.open(path)
+            try:
+                fmu = FmuFile.open(path)
+            except FmuFileError as exc:
+                raise FmuFileError(f"instance '{comp.name}': {exc}") from exc
             if comp.fmi is not None and comp.fmi != fmu.fmi_version:
                 raise SystemDefinitionError(
                     f"instance '{comp.name}': fmi = {comp.fmi} declared but {path.name} is FMI "
@@ -301,173 +352,16 @@ class System:
         return checked
 
 
-class CheckedSystem:
-    """A `System` whose FMUs are opened and whose definition passed every check.
-
-    Attributes
-    ----------
-    system : System
-    files : dict of str to FmuFile
-    starts : dict of str to dict of str to object
-        Start values per instance, coerced to the variables' types.
-    """
-
-    def __init__(self, system: System, files: dict[str, FmuFile]) -> None:
-        self.system = system
-        self.files = files
-        self.starts: dict[str, dict[str, Any]] = {}
-
-    @property
-    def name(self) -> str:
-        """System name."""
-        return self.system.name
-
-    @property
-    def settings(self) -> MasterSettings:
-        """The master settings."""
-        return self.system.settings
-
-    def var(self, ref: str, what: str) -> tuple[str, VariableInfo]:
-        """Resolve ``"instance.variable"`` to (instance, VariableInfo) or raise a clear error."""
-        inst, name = split_ref(ref, what)
-        if inst not in self.files:
-            known = ", ".join(self.files)
-            raise SystemDefinitionError(f"{what} {ref!r}: no instance '{inst}' (instances: {known})")
-        try:
-            return inst, self.files[inst].variable(name, inst)
-        except KeyError as exc:
-            raise SystemDefinitionError(f"{what} {ref!r}: {exc.args[0]}") from None
-
-    def validate(self) -> None:
-        """Run every check (called by `System.check`)."""
-        sysdef = self.system
-        for comp in sysdef.components.values():
-            self.starts[comp.name] = {
-                name: _coerce_start(self, comp.name, name, value) for name, value in comp.start.items()
-            }
-        driven: dict[str, str] = {}
-        for conn in sysdef.connections:
-            src_inst, src = self.var(conn.source, "connection source")
-            dst_inst, dst = self.var(conn.target, "connection target")
-            what = f"connection {conn.source} -> {conn.target}"
-            if src.causality != "output":
-                raise SystemDefinitionError(
-                    f"{what}: '{conn.source}' has causality {src.causality}, not output; connect from an output"
-                )
-            _check_target(what, conn.target, dst)
-            if src_inst == dst_inst:
-                logger.debug("%s connects an instance to itself", what)
-            _check_signal(what, conn.source, src, conn.target, dst)
-            if conn.target in driven:
-                raise SystemDefinitionError(
-                    f"input '{conn.target}' is connected twice (from {driven[conn.target]} and "
-                    f"{conn.source}); an input takes exactly one source"
-                )
-            driven[conn.target] = conn.source
-        for signal, ref in sysdef.measured.items():
-            _, v = self.var(ref, f"measured signal '{signal}' ->")
-            if v.causality != "output":
-                raise SystemDefinitionError(
-                    f"measured signal '{signal}' -> {ref!r} has causality {v.causality}; map it to an output"
-                )
-            if v.type not in SIGNAL_TYPES:
-                raise SystemDefinitionError(
-                    f"measured signal '{signal}' -> {ref!r} is {v.type}; only {SIGNAL_TYPES} are supported"
-                )
-        for signal, ref in sysdef.commands.items():
-            what = f"command '{signal}' -> {ref!r}"
-            _, v = self.var(ref, f"command '{signal}' ->")
-            _check_target(what, ref, v)
-            if v.type != "Float64":
-                raise SystemDefinitionError(
-                    f"{what}: the input is {v.type}; controller commands are Float64 (voltages)"
-                )
-            if ref in driven:
-                raise SystemDefinitionError(
-                    f"input {ref!r} is connected twice (from {driven[ref]} and controller command "
-                    f"'{signal}'); an input takes exactly one source"
-                )
-            driven[ref] = f"controller command '{signal}'"
-        for ref in sysdef.recorded:
-            _, v = self.var(ref, "recorded variable")
-            if v.type not in SIGNAL_TYPES:
-                raise SystemDefinitionError(
-                    f"recorded variable {ref!r} is {v.type}; only {SIGNAL_TYPES} can be recorded"
-                )
-        order = sysdef.settings.order
-        if order is not None:
-            if sorted(order) != sorted(self.files):
-                raise SystemDefinitionError(
-                    f"order {order} must list every instance exactly once: {sorted(self.files)}"
-                )
-        from cosim.graph import DependencyGraph  # noqa: PLC0415 (graph imports this module)
-
-        DependencyGraph(self)  # raises AlgebraicLoopError
-
-
-def _check_target(what: str, ref: str, dst: VariableInfo) -> None:
-    if dst.causality != "input":
+def _options(name: str, options: dict[str, Any]) -> dict[str, Any]:
+    unknown = sorted(set(options) - set(COMPONENT_OPTIONS))
+    if unknown:
         raise SystemDefinitionError(
-            f"{what}: '{ref}' has causality {dst.causality}, not input; only inputs can be driven"
+            f"instance '{name}': unknown option{'s' if len(unknown) > 1 else ''} "
+            f"{', '.join(map(repr, unknown))}; allowed: {', '.join(COMPONENT_OPTIONS)}"
         )
+    return {k: v for k, v in options.items() if v is not None}
 
 
-def _check_signal(what: str, src_ref: str, src: VariableInfo, dst_ref: str, dst: VariableInfo) -> None:
-    if src.type not in SIGNAL_TYPES or dst.type not in SIGNAL_TYPES:
-        raise SystemDefinitionError(
-            f"{what}: {src.type} -> {dst.type}; only {', '.join(SIGNAL_TYPES)} signals can be connected"
-        )
-    if src.type != dst.type:
-        raise SystemDefinitionError(
-            f"{what}: type mismatch, output '{src_ref}' is {src.type} but input '{dst_ref}' is "
-            f"{dst.type}; insert a conversion or connect a variable of the same type"
-        )
-    if src.unit and dst.unit and src.unit != dst.unit:
-        same_base = (
-            src.base_unit is not None and dst.base_unit is not None and src.base_unit == dst.base_unit
-        )
-        if not same_base:
-            base = ""
-            if src.base_unit is not None and dst.base_unit is not None:
-                base = f" (base units {src.base_unit} vs {dst.base_unit})"
-            raise SystemDefinitionError(
-                f"{what}: unit mismatch, output '{src_ref}' is in {src.unit} but input '{dst_ref}' "
-                f"expects {dst.unit}{base}; connect a variable of the same quantity"
-            )
-    elif src.unit and dst.unit and src.base_unit and dst.base_unit and src.base_unit != dst.base_unit:
-        raise SystemDefinitionError(
-            f"{what}: both in '{src.unit}' but the FMUs declare different base units "
-            f"({src.base_unit} vs {dst.base_unit})"
-        )
+from cosim.checked_system import CheckedSystem  # noqa: E402  (re-exported; it imports this module)
 
 
-def _coerce_start(checked: CheckedSystem, inst: str, name: str, value: Any) -> Any:
-    ref = f"{inst}.{name}"
-    _, v = checked.var(ref, "start value")
-    if v.causality not in ("parameter", "input") or v.variability == "constant":
-        raise SystemDefinitionError(
-            f"start value {ref!r}: the variable has causality {v.causality} and variability "
-            f"{v.variability}; only parameters and inputs take start values"
-        )
-    kind = v.type
-    if kind in ("Float64", "Float32"):
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise SystemDefinitionError(f"start value {ref!r} = {value!r}: {kind} expects a number")
-        return float(value)
-    if kind in ("Int32", "Int64", "Int16", "Int8", "UInt8", "UInt16", "UInt32", "UInt64"):
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise SystemDefinitionError(
-                f"start value {ref!r} = {value!r}: {kind} expects an integer (no decimal point)"
-            )
-        if kind == "Int32" and not -(2**31) <= value < 2**31:
-            raise SystemDefinitionError(f"start value {ref!r} = {value}: out of the Int32 range")
-        return int(value)
-    if kind == "Boolean":
-        if not isinstance(value, bool):
-            raise SystemDefinitionError(f"start value {ref!r} = {value!r}: Boolean expects true/false")
-        return value
-    if kind == "String":
-        if not isinstance(value, str):
-            raise SystemDefinitionError(f"start value {ref!r} = {value!r}: String expects a string")
-        return value
-    raise SystemDefinitionError(f"start value {ref!r}: variables of type {kind} are not supported")

@@ -15,13 +15,14 @@ from typing import Any
 import tomli_w
 
 from cosim.errors import SystemDefinitionError
-from cosim.system import System
+from cosim.system import COMPONENT_OPTIONS, System
 
 logger = logging.getLogger(__name__)
 
 _TOP = {"system", "fmus", "connections", "controller", "recording"}
-_SYSTEM = {"name", "description", "step_size", "stop_time", "start_time", "algorithm", "order"}
-_FMU = {"fmu", "fmi", "start"}
+_SYSTEM = {"name", "description", "step_size", "stop_time", "start_time", "algorithm", "order", "loops",
+           "loop_tolerance"}
+_FMU = {"fmu", "fmi", "start", *COMPONENT_OPTIONS}
 _CONNECTION = {"from", "to"}
 _CONTROLLER = {"measured", "commands", "law"}
 _RECORDING = {"variables", "every"}
@@ -68,7 +69,10 @@ def system_from_dict(data: dict[str, Any], base_dir: Path, source: str = "<dict>
     every = rec.get("every", 1)
     if isinstance(every, bool) or not isinstance(every, int):
         raise SystemDefinitionError(f"{source}: recording.every = {every!r} must be an integer >= 1")
-    system = System(name, step, stop, start, algorithm, order, every, base_dir=base_dir)
+    loops = head.get("loops", "refuse")
+    tolerance = head.get("loop_tolerance", 1e-10)
+    system = System(name, step, stop, start, algorithm, order, every, base_dir=base_dir, loops=loops,
+                    loop_tolerance=tolerance)
     system.description = str(head.get("description", ""))
     fmus = data.get("fmus")
     if not isinstance(fmus, dict) or not fmus:
@@ -83,7 +87,8 @@ def system_from_dict(data: dict[str, Any], base_dir: Path, source: str = "<dict>
         starts = table.get("start", {})
         if not isinstance(starts, dict):
             raise SystemDefinitionError(f"{source}: {where}.start must be a table of name = value")
-        system.add_fmu(inst, fmu, start=_flatten(starts), fmi=fmi)
+        options = {k: table[k] for k in COMPONENT_OPTIONS if k in table}
+        system.add_fmu(inst, fmu, start=_flatten(starts), fmi=fmi, **options)
     conns = data.get("connections", [])
     if not isinstance(conns, list):
         raise SystemDefinitionError(f"{source}: 'connections' must be an array of tables [[connections]]")
@@ -164,11 +169,15 @@ def system_to_dict(system: System) -> dict[str, Any]:
         head["description"] = system.description
     if s.order is not None:
         head["order"] = list(s.order)
+    if s.loops != "refuse":
+        head["loops"] = s.loops
+        head["loop_tolerance"] = s.loop_tolerance
     fmus: dict[str, Any] = {}
     for c in system.components.values():
         t: dict[str, Any] = {"fmu": c.fmu}
         if c.fmi is not None:
             t["fmi"] = c.fmi
+        t.update(c.options)
         if c.start:
             t["start"] = dict(c.start)
         fmus[c.name] = t

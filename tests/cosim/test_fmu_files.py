@@ -43,15 +43,20 @@ def test_zip_slip_refused(tmp_path, gemseo_dir, fmu_surgery, member):
     assert not (tmp_path.parent / "evil.txt").exists()
 
 
-def test_model_exchange_only_refused(tmp_path, gemseo_dir, fmu_surgery):
+def test_model_exchange_only_accepted_and_no_interface_refused(tmp_path, gemseo_dir, fmu_surgery):
     rewrite, _ = fmu_surgery
     me = rewrite(gemseo_dir / "ramp.fmu", tmp_path / "me.fmu",
                  xml=lambda t: re.sub(r"<CoSimulation.*?</CoSimulation>", "", t, flags=re.S))
-    with pytest.raises(FmuFileError, match="model-exchange-only.*only FMI 2.0 and 3.0 co-simulation"):
-        FmuFile.open(me)
-    sysdef = System("s", 0.01, 1.0).add_fmu("m", str(me))
-    with pytest.raises(FmuFileError, match="co-simulation"):
-        sysdef.check()
+    fmu = FmuFile.open(me)
+    assert fmu.interfaces == ("model-exchange",)
+    checked = System("s", 0.01, 1.0).add_fmu("m", str(me)).check()
+    assert checked.drives["m"].interface == "model-exchange" and checked.drives["m"].me.solver == "cvode"
+    none = rewrite(gemseo_dir / "ramp.fmu", tmp_path / "none.fmu",
+                   xml=lambda t: re.sub(r"<(CoSimulation|ModelExchange).*?</\1>", "", t, flags=re.S))
+    with pytest.raises(FmuFileError, match="offers no FMI interface at all.*co-simulation and model-exchange"):
+        FmuFile.open(none)
+    with pytest.raises(FmuFileError, match="^instance 'm': FMU .*offers no FMI interface"):
+        System("s", 0.01, 1.0).add_fmu("m", str(none)).check()
 
 
 @pytest.mark.parametrize("header,kind", [(b"MZ\x90\x00" + b"\x00" * 60, "Windows DLL"),
