@@ -79,6 +79,18 @@ def export_container(
     components: dict[str, Any] = {}
     mds: dict[str, Any] = {}
     for name, fmu in checked.files.items():
+        drive = checked.drives[name]
+        if drive.interface != "co-simulation" or drive.substeps != 1:
+            what = "runs model exchange" if drive.interface != "co-simulation" else "has its own step_size"
+            raise SystemDefinitionError(
+                f"instance '{name}' {what}: fmpy's container steps co-simulation FMUs at one common step; "
+                "export a system of single-rate co-simulation instances"
+            )
+        if checked.settings.loops != "refuse" and graph.loops:
+            raise SystemDefinitionError(
+                "the system has algebraic loops solved by the master (loops = \"solve\"); fmpy's container "
+                "cannot iterate them"
+            )
         md = read_model_description(str(fmu.path))
         if md.fmiVersion != "2.0":
             raise SystemDefinitionError(

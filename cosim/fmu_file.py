@@ -223,7 +223,7 @@ class FmuFile:
                 f"model identifier"
             )
         fmu = cls(path=path, sha256=digest, model_description=md, interfaces=tuple(usable))
-        fmu.variables = _variables(md)
+        fmu.variables = _variables(md, _unsigned_ranges(path) if not md.fmiVersion == "2.0" else {})
         return fmu
 
     def variable(self, name: str, instance: str) -> VariableInfo:
@@ -301,7 +301,21 @@ def _number(text: object, kind: str) -> float | int | None:
         return None
 
 
-def _variables(md: ModelDescription) -> dict[str, VariableInfo]:
+def _unsigned_ranges(path: Path) -> dict[str, tuple[int | None, int | None]]:
+    """``min``/``max`` of the FMI 3 UInt variables (fmpy 0.3 does not read them for UInt types)."""
+    import xml.etree.ElementTree as ET  # noqa: PLC0415
+
+    with zipfile.ZipFile(path) as archive:
+        root = ET.fromstring(archive.read("modelDescription.xml"))
+    out: dict[str, tuple[int | None, int | None]] = {}
+    variables = root.find("ModelVariables")
+    for el in (variables if variables is not None else []):
+        if el.tag.startswith("UInt") and el.get("name"):
+            out[el.get("name")] = (_number(el.get("min"), "int"), _number(el.get("max"), "int"))
+    return out
+
+
+def _variables(md: ModelDescription, unsigned: dict[str, tuple[int | None, int | None]]) -> dict[str, VariableInfo]:
     fmi2 = md.fmiVersion == "2.0"
     units = {u.name: u for u in (md.unitDefinitions or [])}
     inputs = {v.name for v in md.modelVariables if v.causality == "input"}
@@ -324,6 +338,8 @@ def _variables(md: ModelDescription) -> dict[str, VariableInfo]:
         kind = TYPES[vtype].kind if vtype in TYPES else "other"
         low = _number(v.min if v.min is not None else getattr(declared, "min", None), kind)
         high = _number(v.max if v.max is not None else getattr(declared, "max", None), kind)
+        if v.name in unsigned:
+            low, high = unsigned[v.name]
         dims = tuple((d.start, None) if d.start is not None else (None, d.valueReference)
                      for d in (getattr(v, "dimensions", None) or []))
         table[v.name] = VariableInfo(

@@ -70,7 +70,7 @@ class MeLink:
         self.integrator.mark_inputs_changed()
 
     def _discrete(self, apply: Callable[[], None]) -> None:
-        self._outcome(self.integrator.input_event(apply), "an input event")
+        self._outcome(self.integrator.input_event(apply), "model-exchange input event")
 
     # -- running -------------------------------------------------------------------------------
     def start(self, t0: float) -> None:
@@ -80,14 +80,14 @@ class MeLink:
         self.integrator = ModelExchangeStepper.from_instance(self.inst, self.drive.me)
         for setter in self._setters:
             setter.forget()  # type: ignore[attr-defined]
-        self._outcome(self.integrator.start(t0), "the initial event iteration")
+        self._outcome(self.integrator.start(t0), "model-exchange initial event iteration")
 
     def stepper(self, t: float) -> None:
         """Integrate over [t_k, t_k+1] with the inputs held (t_k+1 = t0 + (k + 1) Ts, the next
         communication point exactly as the master computes it)."""
         h = self.step_size
         t_next = self.start_time + (round((t - self.start_time) / h) + 1) * h
-        self._outcome(self.integrator.advance(t, t_next), "integration")
+        self._outcome(self.integrator.advance(t, t_next), "model-exchange event update")
 
     def _outcome(self, outcome: Any, where: str) -> None:
         if outcome is not None and outcome.terminated:

@@ -51,6 +51,10 @@ def _q(tag: str) -> str:
 
 
 # -- export -----------------------------------------------------------------------------------------
+#: cosim interface names <-> SSP 1.0 ssd:Component @implementation
+_IMPLEMENTATION = {"co-simulation": "CoSimulation", "model-exchange": "ModelExchange"}
+
+
 def _value_element(value: Any) -> ET.Element:
     if isinstance(value, bool):
         return ET.Element(_q("ssv:Boolean"), value="true" if value else "false")
@@ -91,6 +95,8 @@ def system_to_ssd(system: System, sources: dict[str, str]) -> ET.ElementTree:
         used.setdefault(inst, {})[var] = "input"
     for comp in system.components.values():
         el = ET.SubElement(elements, _q("ssd:Component"), name=comp.name, type=FMU_TYPE, source=sources[comp.name])
+        if "interface" in comp.options:
+            el.set("implementation", _IMPLEMENTATION[comp.options["interface"]])
         if used.get(comp.name):
             conns = ET.SubElement(el, _q("ssd:Connectors"))
             for var, kind in used[comp.name].items():
@@ -123,8 +129,16 @@ def system_to_ssd(system: System, sources: dict[str, str]) -> ET.ElementTree:
     law = getattr(system, "default_law", None)
     if law:
         master.set("law", law)
+    if s.loops != "refuse":
+        master.set("loops", s.loops)
+        master.set("loopTolerance", repr(float(s.loop_tolerance)))
     for ref in system.recorded:
         ET.SubElement(master, _q("flx:Record"), variable=ref)
+    for comp in system.components.values():
+        options = {k: v for k, v in comp.options.items() if k != "interface"}
+        if options:
+            ET.SubElement(master, _q("flx:Instance"), name=comp.name,
+                          **{k: v if isinstance(v, str) else repr(float(v)) for k, v in options.items()})
     ET.SubElement(root, _q("ssd:DefaultExperiment"), startTime=repr(float(s.start_time)), stopTime=repr(float(s.stop_time)))
     ET.indent(root)
     return ET.ElementTree(root)
@@ -219,8 +233,15 @@ def ssd_to_system(ssd_file: Path, resource_dir: Path) -> System:
     algorithm = master.get("algorithm", "gauss-seidel") if master is not None else "gauss-seidel"
     order = master.get("order").split() if master is not None and master.get("order") else None
     every = int(master.get("recordEvery", 1)) if master is not None else 1
+    loops = master.get("loops", "refuse") if master is not None else "refuse"
+    tolerance = float(master.get("loopTolerance", 1e-10)) if master is not None else 1e-10
     system = System(root.get("name") or sysel.get("name") or ssd_file.stem, step, stop, start, algorithm, order,
-                    every, base_dir=resource_dir)
+                    every, base_dir=resource_dir, loops=loops, loop_tolerance=tolerance)
+    instance_options: dict[str, dict[str, Any]] = {}
+    if master is not None:
+        for el in master.findall("flx:Instance", NS):
+            instance_options[el.get("name")] = {k: (v if k in ("solver", "method") else float(v))
+                                                for k, v in el.attrib.items() if k != "name"}
     system.description = sysel.get("description", "")
     if master is not None and master.get("law"):
         system.default_law = master.get("law")  # type: ignore[attr-defined]
@@ -240,7 +261,16 @@ def ssd_to_system(ssd_file: Path, resource_dir: Path) -> System:
                     if prefix and name.startswith(prefix):
                         name = name[len(prefix):]
                     start[name] = _read_value(p)
-        system.add_fmu(comp.get("name"), (resource_dir / source).as_posix(), start=start)
+        options = dict(instance_options.get(comp.get("name"), {}))
+        implementation = comp.get("implementation", "any")
+        if implementation not in ("any", *_IMPLEMENTATION.values()):
+            raise SystemDefinitionError(
+                f"SSP component '{comp.get('name')}' asks for implementation {implementation!r}; this master runs "
+                "CoSimulation and ModelExchange"
+            )
+        if implementation != "any":
+            options["interface"] = {v: k for k, v in _IMPLEMENTATION.items()}[implementation]
+        system.add_fmu(comp.get("name"), (resource_dir / source).as_posix(), start=start, **options)
     kinds = {c.get("name"): c.get("kind") for c in sysel.findall("ssd:Connectors/ssd:Connector", NS)}
     for c in sysel.findall("ssd:Connections/ssd:Connection", NS):
         se, sc, ee, ec = (c.get("startElement"), c.get("startConnector"), c.get("endElement"), c.get("endConnector"))

@@ -2,13 +2,14 @@
 
 One model folder ``fmus/models/<Name>/`` (``variables.toml``, ``model_state.h``, ``model.c``,
 ``METHOD.md``, optional ``resources/``) plus the shared runtime ``fmus/runtime/`` and the shared
-numerics ``fmus/numerics/`` yield an FMI 2.0 and an FMI 3.0 co-simulation FMU.
+numerics ``fmus/numerics/`` yield an FMI 2.0 and an FMI 3.0 FMU (co-simulation and/or model
+exchange, as ``[model] interfaces`` says; a table with FMI-3-only features builds for FMI 3 only).
 
 The staged ``sources/`` folder is what gets compiled *and* what ships in the FMU, so a source FMU
 (``source=True``: no binaries) rebuilds with ``fmpy compile`` exactly as we built it. Layout of the
 staged folder (flat, plus ``numerics/``)::
 
-    sources/instance.c, instance.h, variable_table.h, model.h, fmi{2,3}Functions.c  (runtime)
+    sources/instance.c, instance.h, variable_table.h, model.h, fmi{2,3}Functions.c, ...  (runtime)
     sources/model.c, model_state.h, *.c, *.h                                        (model folder)
     sources/variables.h, variables_table.c                                          (generated)
     sources/numerics/...                                                            (fmus/numerics)
@@ -41,12 +42,18 @@ RUNTIME_DIR = PACKAGE_DIR / "runtime"
 NUMERICS_DIR = PACKAGE_DIR / "numerics"
 CMAKE_DIR = PACKAGE_DIR  # fmus/CMakeLists.txt
 
-#: Runtime C sources compiled into every FMU (plus fmi2Functions.c or fmi3Functions.c).
+#: Runtime C sources compiled into every FMU (plus the interface sources of its FMI version).
 RUNTIME_SOURCES = ("instance.c", "values.c", "fmu_state.c")
-#: Runtime files staged into every FMU (plus fmi2Functions.c or fmi3Functions.c).
+#: Runtime files staged into every FMU (plus the interface sources).
 RUNTIME_FILES = ("model.h", "instance.h", "variable_table.h", "fmi3_prelude.h") + RUNTIME_SOURCES
 #: The FMI interface sources of each version.
-INTERFACE_SOURCES = {2: ("fmi2Functions.c",), 3: ("fmi3Functions.c", "fmi3Unsupported.c")}
+INTERFACE_SOURCES = {2: ("fmi2Functions.c",), 3: ("values_fmi3.c", "fmi3Functions.c", "fmi3Unsupported.c")}
+#: Added to the sources of models with model exchange.
+MODEL_EXCHANGE_SOURCES = {2: ("model_exchange.c", "fmi2ModelExchange.c"),
+                          3: ("model_exchange.c", "fmi3ModelExchange.c")}
+#: Every runtime source and header (model files must not reuse these names).
+ALL_RUNTIME_FILES = frozenset(RUNTIME_FILES) | {f for v in INTERFACE_SOURCES.values() for f in v} | {
+    f for v in MODEL_EXCHANGE_SOURCES.values() for f in v}
 _ZIP_DATE = (2020, 1, 1, 0, 0, 0)  # fixed timestamps: identical inputs give identical archives
 FMI_VERSIONS = (2, 3)
 
@@ -177,9 +184,18 @@ def _numerics_files(folder: Path) -> list[Path]:
     return sorted(used)
 
 
-def source_files(folder: Path, fmi_version: int) -> list[str]:
-    """The C files of the FMU of the model in ``folder``, relative to ``sources/``."""
+def runtime_sources(table: ModelTable, fmi_version: int) -> list[str]:
+    """The runtime C files of ``table``'s FMU for ``fmi_version`` (model exchange adds its own)."""
     files = [*RUNTIME_SOURCES, *INTERFACE_SOURCES[fmi_version]]
+    if table.model_exchange:
+        files += MODEL_EXCHANGE_SOURCES[fmi_version]
+    return files
+
+
+def source_files(folder: Path, fmi_version: int, table: ModelTable | None = None) -> list[str]:
+    """The C files of the FMU of the model in ``folder``, relative to ``sources/``."""
+    table = load_table(Path(folder) / "variables.toml") if table is None else table
+    files = runtime_sources(table, fmi_version)
     files += [p.name for p in _model_files(folder) if p.suffix == ".c"]
     files += [p.relative_to(NUMERICS_DIR.resolve().parent).as_posix()
               for p in _numerics_files(folder) if p.suffix == ".c"]
@@ -194,12 +210,12 @@ def stage_sources(table: ModelTable, folder: Path, fmi_version: int, work_dir: P
     """
     root = Path(work_dir) / "sources"
     root.mkdir(parents=True, exist_ok=True)
-    clashes = {p.name for p in _model_files(folder)} & (
-        set(RUNTIME_FILES) | {f for v in INTERFACE_SOURCES.values() for f in v} | {"variables.h", "variables_table.c"})
+    clashes = {p.name for p in _model_files(folder)} & (ALL_RUNTIME_FILES | {"variables.h", "variables_table.c"})
     if clashes:
         raise FmuBuildError(
             f"{table.name}: model files {sorted(clashes)} clash with runtime/generated files: rename them")
-    for name in RUNTIME_FILES + INTERFACE_SOURCES[fmi_version]:
+    table.check_fmi_version(fmi_version)
+    for name in dict.fromkeys(RUNTIME_FILES + tuple(runtime_sources(table, fmi_version))):
         shutil.copy2(RUNTIME_DIR / name, root / name)
     for path in _model_files(folder):
         shutil.copy2(path, root / path.name)
@@ -207,7 +223,7 @@ def stage_sources(table: ModelTable, folder: Path, fmi_version: int, work_dir: P
         target = root / path.relative_to(NUMERICS_DIR.resolve().parent)
         target.parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(path, target)
-    c_files = source_files(folder, fmi_version)
+    c_files = source_files(folder, fmi_version, table)
     generated = codegen.generate(table, fmi_version, c_files, Path(work_dir) / "generated")
     for name in ("variables.h", "variables_table.c", "buildDescription.xml"):
         shutil.copy2(generated[name], root / name)
@@ -315,13 +331,14 @@ def build_fmu(model: str, fmi_version: int, out_dir: Path, *, source: bool = Fal
     FmuNotFoundError
         Unknown model or model without ``model.c``.
     VariableTableError
-        Invalid ``variables.toml``.
+        Invalid ``variables.toml``, or FMI 2 asked for a table with FMI-3-only features.
     FmuBuildError
         Missing tools, compiler errors, I/O errors.
     """
     _check_version(fmi_version)
     folder = model_dir(model, models_dir)
     table = load_table(folder / "variables.toml")
+    table.check_fmi_version(fmi_version)
     target = output_path(model, fmi_version, out_dir, source=source)
     target.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix=f"flexlink-{model}-fmi{fmi_version}-") as tmp:

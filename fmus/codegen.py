@@ -2,9 +2,12 @@
 
 From ``fmus/models/<Name>/variables.toml`` (see ``fmus/VARIABLES.md``) this writes
 
-* ``variables.h``: ``MODEL_IDENTIFIER``, ``MODEL_NAME``, ``INSTANTIATION_TOKEN``, the storage
-  counts ``N_FLOAT64 ...``, storage indices ``F_/I_/B_/S_<name>`` and value references ``VR_<name>``;
-* ``variables_table.c``: the runtime's value-reference table and ``flx_set_start_values()``;
+* ``variables.h``: ``MODEL_IDENTIFIER``, ``MODEL_NAME``, ``INSTANTIATION_TOKEN``, the interfaces
+  (``FLX_CO_SIMULATION``, ``FLX_MODEL_EXCHANGE``), the storage sizes ``N_FLOAT64 ...``, storage
+  indices ``F_/F32_/I8_/.../I_/.../B_/S_/BIN_/E_<name>``, capacities ``CAP_<name>`` of arrays and
+  Binary variables, ``BINOFF_<name>`` and value references ``VR_<name>``;
+* ``variables_table.c``: the runtime's value-reference table (with array dimensions), the
+  model-exchange tables (states, event indicators) and ``flx_set_start_values()``;
 * ``modelDescription.xml`` for FMI 2.0 or 3.0 (see :mod:`fmus.model_description`);
 * ``buildDescription.xml`` (FMI 3.0 format) listing the sources of a source FMU.
 
@@ -18,8 +21,10 @@ import json
 import logging
 import uuid
 from collections.abc import Sequence
+from typing import Any
 from pathlib import Path
 
+from fmus.fmi_types import TYPES, FmiType
 from fmus.model_description import build_description_xml, model_description_xml
 from fmus.variable_table import ModelTable, Variable, load_table
 
@@ -51,6 +56,42 @@ def _c_double(x: float) -> str:
     return text if any(c in text for c in ".en") else text + ".0"
 
 
+def _c_float(x: float) -> str:
+    return _c_double(x) + "f"
+
+
+def _c_int(x: int, type_: FmiType) -> str:
+    """A C literal of integer ``x`` of ``type_`` (64-bit types exact, INT64_MIN included)."""
+    if type_.name in ("Int64", "Enumeration"):
+        return "(-INT64_C(9223372036854775807) - 1)" if x == -(2**63) else f"INT64_C({x})"
+    if type_.name == "UInt64":
+        return f"UINT64_C({x})"
+    return f"{x}u" if type_.unsigned else str(x)
+
+
+def _c_value(x: Any, type_: FmiType) -> str:
+    if type_.kind == "float":
+        return _c_float(x) if type_.name == "Float32" else _c_double(x)
+    if type_.kind == "bool":
+        return "true" if x else "false"
+    return _c_int(x, type_)
+
+
+def _c_type(type_: FmiType) -> str:
+    return {"Float64": "double", "Float32": "float", "Int8": "int8_t", "UInt8": "uint8_t", "Int16": "int16_t",
+            "UInt16": "uint16_t", "Int32": "int32_t", "UInt32": "uint32_t", "Int64": "int64_t",
+            "UInt64": "uint64_t", "Boolean": "bool", "Enumeration": "int64_t"}[type_.name]
+
+
+def binary_offsets(table: ModelTable) -> dict[str, int]:
+    """Offset of each Binary variable's bytes in ``ModelData.bin``."""
+    offsets, offset = {}, 0
+    for v in table.of_type("Binary"):
+        offsets[v.name] = offset
+        offset += table.capacity(v)
+    return offsets
+
+
 def variables_header(table: ModelTable) -> str:
     """Text of ``variables.h``."""
     lines = [
@@ -61,16 +102,35 @@ def variables_header(table: ModelTable) -> str:
         f"#define MODEL_IDENTIFIER {table.name}",
         f"#define MODEL_NAME {_c_string(table.name)}",
         f"#define INSTANTIATION_TOKEN {_c_string(instantiation_token(table))}",
-        "",
     ]
-    for type_, macro in (("Float64", "N_FLOAT64"), ("Int32", "N_INT32"), ("Boolean", "N_BOOLEAN"),
-                         ("String", "N_STRING")):
-        lines.append(f"#define {macro} {len(table.of_type(type_))}")
+    if table.co_simulation:
+        lines.append("#define FLX_CO_SIMULATION 1")
+    if table.model_exchange:
+        lines.append("#define FLX_MODEL_EXCHANGE 1")
     lines.append("")
-    lines.append("/* storage indices (m->f64[F_x], m->i32[I_x], m->b[B_x], m->str[S_x]) */")
-    for type_ in ("Float64", "Int32", "Boolean", "String"):
-        for index, v in enumerate(table.of_type(type_)):
-            lines.append(f"#define {v.storage_prefix}_{v.c_name} {index}")
+    lines.append("/* storage sizes (elements; arrays take the product of their largest dimensions) */")
+    for type_ in TYPES.values():
+        lines.append(f"#define {type_.count_macro} {table.storage_size(type_.name)}")
+    lines.append(f"#define N_BINARY_BYTES {sum(table.capacity(v) for v in table.of_type('Binary'))}")
+    lines.append(f"#define FLX_HAS_ARRAYS {int(any(v.is_array for v in table.variables))}")
+    lines.append("#define N_STRUCTURAL_PARAMETERS "
+                 f"{sum(v.causality == 'structuralParameter' for v in table.variables)}")
+    lines.append(f"#define N_STATE_VARIABLES {len(table.states())}")
+    lines.append(f"#define N_EVENT_INDICATOR_VARIABLES {len(table.event_indicators())}")
+    lines.append("")
+    lines.append("/* storage indices (m->f64[F_x], m->i32[I_x], m->b[B_x], m->str[S_x]; every type: see "
+                 "model.h); arrays: index of the first element */")
+    for type_ in TYPES.values():
+        for v in table.of_type(type_.name):
+            lines.append(f"#define {v.storage_prefix}_{v.c_name} "
+                         f"{table.of_type('Binary').index(v) if type_.kind == 'binary' else table.storage_index(v)}")
+    capacities = [v for v in table.variables if v.is_array or v.type == "Binary"]
+    if capacities:
+        lines.append("")
+        lines.append("/* storage capacity of arrays (elements) and Binary variables (bytes) */")
+        lines += [f"#define CAP_{v.c_name} {table.capacity(v)}u" for v in capacities]
+        offsets = binary_offsets(table)
+        lines += [f"#define BINOFF_{table.by_name(name).c_name} {offset}u" for name, offset in offsets.items()]
     lines.append("")
     lines.append("/* value references */")
     lines.append("#define VR_time 0")
@@ -80,27 +140,99 @@ def variables_header(table: ModelTable) -> str:
     return "\n".join(lines)
 
 
-_TYPE_ENUM = {"Float64": "FLX_FLOAT64", "Int32": "FLX_INT32", "Boolean": "FLX_BOOLEAN",
-              "String": "FLX_STRING"}
-_CAUSALITY_ENUM = {"parameter": "FLX_PARAMETER", "input": "FLX_INPUT", "output": "FLX_OUTPUT",
-                   "local": "FLX_LOCAL"}
+_CAUSALITY_ENUM = {"parameter": "FLX_PARAMETER", "structuralParameter": "FLX_STRUCTURAL_PARAMETER",
+                   "input": "FLX_INPUT", "output": "FLX_OUTPUT", "local": "FLX_LOCAL"}
 _VARIABILITY_ENUM = {"fixed": "FLX_FIXED", "tunable": "FLX_TUNABLE", "discrete": "FLX_DISCRETE",
                      "continuous": "FLX_CONTINUOUS"}
 
 
-def _table_row(table: ModelTable, v: Variable) -> str:
+def _bounds(v: Variable) -> list[str]:
+    """The double, signed and unsigned bound fields of a table row."""
+    type_ = v.fmi_type
+    low, high = v.min, v.max
+    doubles = ["0.0", "0.0"]
+    signed = ["INT64_C(0)", "INT64_C(0)"]
+    unsigned = ["UINT64_C(0)", "UINT64_C(0)"]
+    if type_.kind == "float":
+        doubles = [_c_double(low) if low is not None else "0.0", _c_double(high) if high is not None else "0.0"]
+    elif type_.kind in ("int", "enum"):
+        target = unsigned if type_.unsigned else signed
+        as64 = TYPES["UInt64"] if type_.unsigned else TYPES["Int64"]
+        target[0] = _c_int(int(low) if low is not None else type_.low, as64)  # type: ignore[arg-type]
+        target[1] = _c_int(int(high) if high is not None else type_.high, as64)  # type: ignore[arg-type]
+    return doubles + signed + unsigned
+
+
+def _table_row(table: ModelTable, v: Variable, binary: dict[str, int]) -> str:
     enum_values = f"enum_{v.c_name}" if v.enum else "NULL"
     n_enum = len(v.enum) if v.enum else 0
+    flags = []
+    if v.name in table.state_names():
+        flags.append("FLX_VAR_STATE")
+    if v.causality in ("output", "local") and v.start is not None and v.name in table.state_names():
+        flags.append("FLX_VAR_EXACT_START")
+    index = table.of_type("Binary").index(v) if v.type == "Binary" else table.storage_index(v)
     fields = [
-        f"{v.vr}u", _TYPE_ENUM[v.type], f"{v.storage_prefix}_{v.c_name}",
+        f"{v.vr}u", v.fmi_type.flx, str(index),
         _CAUSALITY_ENUM[v.causality], _VARIABILITY_ENUM[v.variability],
         "true" if v.min is not None else "false", "true" if v.max is not None else "false",
         "true" if v.min_exclusive else "false", "true" if v.max_exclusive else "false",
-        _c_double(v.min) if v.min is not None else "0.0",
-        _c_double(v.max) if v.max is not None else "0.0",
-        enum_values, f"{n_enum}u", _c_string(v.name), _c_string(v.range_text()),
+        *_bounds(v), enum_values, f"{n_enum}u", _c_string(v.name), _c_string(v.range_text()),
+        " | ".join(flags) or "0u", f"{len(v.dimensions or ())}u",
+        f"dims_{v.c_name}" if v.is_array else "NULL", f"{table.capacity(v)}u", f"{binary.get(v.name, 0)}u",
     ]
     return "    {" + ", ".join(fields) + "},"
+
+
+def _dimension_rows(table: ModelTable, v: Variable) -> str:
+    rows = []
+    for d in v.dimensions or ():
+        if isinstance(d, int):
+            rows.append(f"{{UINT64_C({d}), -1}}")
+        else:
+            sp = table.by_name(d)
+            rows.append(f"{{UINT64_C({sp.start}), {table.storage_index(sp)}}}")
+    return f"static const FlxDimension dims_{v.c_name}[] = {{{', '.join(rows)}}};"
+
+
+def _model_exchange_tables(table: ModelTable) -> list[str]:
+    index = {v.name: i for i, v in enumerate(table.variables)}
+    states = table.states()
+    rows = [f"    {{{index[s.name]}u, {index[d.name]}u, {_c_double(s.nominal or 1.0)}}}," for s, d in states]
+    indicators = [f"{index[v.name]}u" for v in table.event_indicators()]
+    return [
+        "#ifdef FLX_MODEL_EXCHANGE",
+        "/* continuous states in the order of the derivatives (table indices: state, derivative, nominal) */",
+        f"const FlxStateEntry flx_states[{max(len(states), 1)}] = {{",
+        *(rows or ["    {0u, 0u, 1.0}, /* none */"]),
+        "};",
+        f"const size_t flx_n_states = {len(states)};",
+        f"const size_t flx_event_indicator_variables[{max(len(indicators), 1)}] = "
+        f"{{{', '.join(indicators) or '0u'}}};",
+        f"const size_t flx_n_event_indicator_variables = {len(indicators)};",
+        "#endif",
+        "",
+    ]
+
+
+def _start_lines(table: ModelTable, v: Variable, static: list[str]) -> list[str]:
+    type_ = v.fmi_type
+    target = f"data->{type_.member}[{v.storage_prefix}_{v.c_name}]"
+    if v.is_array:
+        values = ", ".join(_c_value(x, type_) for x in v.start)
+        static.append(f"static const {_c_type(type_)} start_{v.c_name}[{max(len(v.start), 1)}] = {{{values}}};")
+        return [f"    memcpy(&{target}, start_{v.c_name}, {len(v.start)}u * sizeof start_{v.c_name}[0]);"]
+    if type_.kind == "string":
+        return [f"    strncpy({target}, {_c_string(str(v.start))}, FLX_STRING_MAX - 1);"]
+    if type_.kind == "binary":
+        data = bytes.fromhex(v.start)
+        static.append(f"static const uint8_t start_{v.c_name}[{max(len(data), 1)}] = "
+                      f"{{{', '.join(str(b) for b in data) or '0'}}};")
+        return [f"    memcpy(data->bin + BINOFF_{v.c_name}, start_{v.c_name}, {len(data)}u);",
+                f"    data->bin_size[BIN_{v.c_name}] = {len(data)}u;"]
+    if type_.name == "Int32":
+        return [f"    {target} = {int(v.start)};"]
+    return [f"    {target} = {_c_value(v.start, type_)};"]
 
 
 def variables_table_source(table: ModelTable) -> str:
@@ -115,31 +247,30 @@ def variables_table_source(table: ModelTable) -> str:
     ]
     for v in table.variables:
         if v.enum:
-            values = ", ".join(str(value) for value, _ in v.enum)
-            lines.append(f"static const int32_t enum_{v.c_name}[] = {{{values}}};")
+            values = ", ".join(_c_int(value, TYPES["Int64"]) for value, _ in v.enum)
+            lines.append(f"static const int64_t enum_{v.c_name}[] = {{{values}}};")
+    for v in table.variables:
+        if v.is_array:
+            lines.append(_dimension_rows(table, v))
     lines.append("")
     lines.append("/* sorted by value reference (the runtime looks them up by binary search) */")
     lines.append("const FlxVariable flx_variables[] = {")
-    lines += [_table_row(table, v) for v in table.variables]
+    binary = binary_offsets(table)
+    lines += [_table_row(table, v, binary) for v in table.variables]
     lines.append("};")
     lines.append("const size_t flx_n_variables = sizeof flx_variables / sizeof flx_variables[0];")
     lines.append("")
-    lines.append("void flx_set_start_values(ModelData *data) {")
-    used = False
+    if table.model_exchange:
+        lines += _model_exchange_tables(table)
+    static: list[str] = []
+    body: list[str] = []
     for v in table.variables:
-        if v.start is None:
-            continue
-        used = True
-        if v.type == "Float64":
-            lines.append(f"    data->f64[F_{v.c_name}] = {_c_double(v.start)};")
-        elif v.type == "Int32":
-            lines.append(f"    data->i32[I_{v.c_name}] = {int(v.start)};")
-        elif v.type == "Boolean":
-            lines.append(f"    data->b[B_{v.c_name}] = {'true' if v.start else 'false'};")
-        else:
-            lines.append(f"    strncpy(data->str[S_{v.c_name}], {_c_string(str(v.start))}, FLX_STRING_MAX - 1);")
-    if not used:
-        lines.append("    (void)data;")
+        if v.start is not None:
+            body += _start_lines(table, v, static)
+    if static:
+        lines += static + [""]
+    lines.append("void flx_set_start_values(ModelData *data) {")
+    lines += body or ["    (void)data;"]
     lines.append("}")
     lines.append("")
     return "\n".join(lines)
@@ -165,7 +296,13 @@ def generate(table: ModelTable, fmi_version: int, source_files: Sequence[str],
     dict
         ``{"variables.h": path, "variables_table.c": path, "modelDescription.xml": path,
         "buildDescription.xml": path}``.
+
+    Raises
+    ------
+    VariableTableError
+        If ``fmi_version`` is 2 and the table uses an FMI-3-only feature (named in the message).
     """
+    table.check_fmi_version(fmi_version)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     texts = {

@@ -31,7 +31,8 @@ ENV_FMU_DIR = "FLEXLINK_FMU_DIR"
 ENV_CACHE_DIR = "FLEXLINK_CACHE_DIR"
 
 #: Python modules whose code determines the generated files and the build.
-_GENERATOR_MODULES = ("codegen.py", "model_description.py", "variable_table.py", "build.py")
+_GENERATOR_MODULES = ("codegen.py", "model_description.py", "model_variables_xml.py", "variable_table.py",
+                      "table_checks.py", "fmi_types.py", "build.py")
 _SOURCE_SUFFIXES = {".c", ".h", ".toml", ".md", ".txt", ".csv", ".json", ".dat"}
 
 

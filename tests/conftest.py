@@ -1,10 +1,38 @@
-"""Test-wide setup: the checkout's packages are importable without installing them."""
+"""Test-wide setup: the checkout's packages are importable without installing them, and the
+runtime test models of ``tests/fmu_models`` are built on demand (``test_fmu`` fixture)."""
 
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
+
+#: The runtime test models (not shipped in the package): BouncingBall, Stair, StateSpace, ...
+TEST_MODELS_DIR = Path(__file__).resolve().parent / "fmu_models"
+
+
+@pytest.fixture(scope="session")
+def test_fmu(tmp_path_factory: pytest.TempPathFactory) -> Callable[[str, int], Path]:
+    """``test_fmu(name, fmi)`` -> the ``.fmu`` of ``tests/fmu_models/<name>`` for FMI ``fmi``.
+
+    Each (name, fmi) is built once per session (``fmus.build.build_fmu`` with
+    ``models_dir=tests/fmu_models``) into a temporary folder.
+    """
+    from fmus.build import build_fmu
+
+    out = tmp_path_factory.mktemp("test-fmus")
+    cache: dict[tuple[str, int], Path] = {}
+
+    def build(name: str, fmi: int) -> Path:
+        key = (name, fmi)
+        if key not in cache:
+            cache[key] = build_fmu(name, fmi, out, models_dir=TEST_MODELS_DIR)
+        return cache[key]
+
+    return build

@@ -1,6 +1,7 @@
 /*
- * fmi2Functions.c -- FMI 2.0 co-simulation interface: a thin wrapper over instance.c.
- * Model exchange functions exist (masters may resolve every symbol) and return fmi2Error.
+ * fmi2Functions.c -- FMI 2.0 common and co-simulation interface: a thin wrapper over instance.c.
+ * The model-exchange functions are in fmi2ModelExchange.c for models with model exchange;
+ * otherwise they exist here (masters may resolve every symbol) and return fmi2Error.
  */
 #include <math.h>
 #include <stdio.h>
@@ -95,11 +96,27 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     if (!functions || !functions->logger) {
         return NULL; /* FMI 2.0 requires a logger */
     }
+#ifndef FLX_MODEL_EXCHANGE
     if (fmuType != fmi2CoSimulation) {
         functions->logger(functions->componentEnvironment, instanceName, fmi2Error,
                           "logStatusError",
                           "%s supports co-simulation only: fmuType must be fmi2CoSimulation",
                           MODEL_NAME);
+        return NULL;
+    }
+#endif
+#ifndef FLX_CO_SIMULATION
+    if (fmuType != fmi2ModelExchange) {
+        functions->logger(functions->componentEnvironment, instanceName, fmi2Error,
+                          "logStatusError",
+                          "%s supports model exchange only: fmuType must be fmi2ModelExchange",
+                          MODEL_NAME);
+        return NULL;
+    }
+#endif
+    if (fmuType != fmi2CoSimulation && fmuType != fmi2ModelExchange) {
+        functions->logger(functions->componentEnvironment, instanceName, fmi2Error,
+                          "logStatusError", "fmi2Instantiate: unknown fmuType %d", (int)fmuType);
         return NULL;
     }
     ctx = (Fmi2Context *)calloc(1, sizeof *ctx);
@@ -108,8 +125,10 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     }
     ctx->callbacks = *functions;
     uri_to_path(fmuResourceLocation, path, sizeof path);
-    inst = flx_instantiate(2, instanceName, fmuGUID, path, loggingOn != fmi2False, fmi2_log_sink,
-                           ctx);
+    inst = flx_instantiate(2,
+                           fmuType == fmi2ModelExchange ? FLX_MODEL_EXCHANGE_INSTANCE
+                                                        : FLX_CO_SIMULATION_INSTANCE,
+                           instanceName, fmuGUID, path, loggingOn != fmi2False, fmi2_log_sink, ctx);
     if (!inst) {
         if (fmuGUID == NULL || strcmp(fmuGUID, INSTANTIATION_TOKEN) != 0) {
             functions->logger(functions->componentEnvironment, instanceName, fmi2Error,
@@ -333,7 +352,8 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
                                        "providesDirectionalDerivative is false");
 }
 
-/* ---- model exchange (not provided) ------------------------------------------------------- */
+/* ---- model exchange (not provided; see fmi2ModelExchange.c) ------------------------------ */
+#ifndef FLX_MODEL_EXCHANGE
 
 #define ME_ONLY(fn)                                                                                \
     CHECK_INSTANCE(fn);                                                                            \
@@ -384,6 +404,7 @@ fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x_nominal
     (void)x_nominal, (void)nx;
     ME_ONLY(fmi2GetNominalsOfContinuousStates);
 }
+#endif
 
 /* ---- co-simulation -------------------------------------------------------------------------- */
 
@@ -411,10 +432,16 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
 
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
                       fmi2Real communicationStepSize, fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
+    FlxStatus status;
     (void)noSetFMUStatePriorToCurrentPoint;
     CHECK_INSTANCE(fmi2DoStep);
-    return (fmi2Status)flx_do_step(INST, "fmi2DoStep", currentCommunicationPoint,
-                                   communicationStepSize);
+    status = flx_do_step(INST, "fmi2DoStep", currentCommunicationPoint, communicationStepSize);
+    /* A completed step after which the model requests termination: FMI 2 reports fmi2Discard,
+     * fmi2GetBooleanStatus(fmi2Terminated) = fmi2True, fmi2LastSuccessfulTime = the time reached. */
+    if (status <= FLX_WARNING && INST->data.terminate_requested) {
+        return fmi2Discard;
+    }
+    return (fmi2Status)status;
 }
 
 fmi2Status fmi2CancelStep(fmi2Component c) {
@@ -449,7 +476,7 @@ fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boo
     (void)s, (void)value;
     CHECK_INSTANCE(fmi2GetBooleanStatus);
     if (s == fmi2Terminated && value) {
-        *value = fmi2False;
+        *value = INST->data.terminate_requested ? fmi2True : fmi2False;
         return fmi2OK;
     }
     return (fmi2Status)flx_unsupported(INST, "fmi2GetBooleanStatus",

@@ -1,11 +1,13 @@
 /*
- * fmi3Functions.c -- FMI 3.0 co-simulation interface: a thin wrapper over instance.c.
- * Every FMI 3.0 function is exported (masters resolve all symbols); those outside
- * co-simulation without event mode return fmi3Error with a message saying why.
+ * fmi3Functions.c -- FMI 3.0 common and co-simulation interface: a thin wrapper over
+ * instance.c, values.c and values_fmi3.c. Every FMI 3.0 function is exported (masters resolve
+ * all symbols): model exchange is in fmi3ModelExchange.c (models with model exchange) or
+ * fmi3Unsupported.c, which also has the functions outside our feature set (clocks, ...).
  *
  * Symbols are not prefixed: fmi3Functions.h prefixes them only when FMI3_FUNCTION_PREFIX is
  * defined, which we do only for static linking (FLX_ENABLE_PREFIX without DISABLE_PREFIX).
  */
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -24,6 +26,35 @@ static void fmi3_log_sink(ModelInstance *inst, FlxStatus status, const char *cat
     }
 }
 
+/* Shared by fmi3InstantiateCoSimulation and fmi3InstantiateModelExchange. */
+fmi3Instance flx_fmi3_instantiate(FlxInterface interface, const char *function,
+                                  fmi3String instanceName, fmi3String instantiationToken,
+                                  fmi3String resourcePath, fmi3Boolean loggingOn,
+                                  fmi3InstanceEnvironment instanceEnvironment,
+                                  fmi3LogMessageCallback logMessage) {
+    Fmi3Context *ctx = (Fmi3Context *)calloc(1, sizeof *ctx);
+    ModelInstance *inst;
+    if (!ctx) {
+        return NULL;
+    }
+    ctx->environment = instanceEnvironment;
+    ctx->log_message = logMessage;
+    inst = flx_instantiate(3, interface, instanceName, instantiationToken, resourcePath, loggingOn,
+                           fmi3_log_sink, ctx);
+    if (!inst) {
+        if (logMessage && (!instantiationToken || strcmp(instantiationToken, INSTANTIATION_TOKEN))) {
+            char message[512];
+            snprintf(message, sizeof message,
+                     "%s: instantiationToken mismatch for " MODEL_NAME
+                     ": expected " INSTANTIATION_TOKEN " (rebuild the FMU)", function);
+            logMessage(instanceEnvironment, fmi3Error, "logStatusError", message);
+        }
+        free(ctx);
+        return NULL;
+    }
+    return inst;
+}
+
 /* ---- inquire version, logging ---------------------------------------------------------- */
 
 const char *fmi3GetVersion(void) { return fmi3Version; }
@@ -37,6 +68,7 @@ fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, siz
 
 /* ---- instantiation ------------------------------------------------------------------------ */
 
+#ifndef FLX_MODEL_EXCHANGE /* else in fmi3ModelExchange.c */
 fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String instantiationToken,
                                           fmi3String resourcePath, fmi3Boolean visible,
                                           fmi3Boolean loggingOn,
@@ -51,6 +83,7 @@ fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String in
     }
     return NULL;
 }
+#endif
 
 fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken,
                                          fmi3String resourcePath, fmi3Boolean visible,
@@ -61,10 +94,18 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
                                          fmi3InstanceEnvironment instanceEnvironment,
                                          fmi3LogMessageCallback logMessage,
                                          fmi3IntermediateUpdateCallback intermediateUpdate) {
-    Fmi3Context *ctx;
-    ModelInstance *inst;
     (void)visible, (void)earlyReturnAllowed, (void)requiredIntermediateVariables,
         (void)intermediateUpdate;
+#ifndef FLX_CO_SIMULATION
+    (void)instanceName, (void)instantiationToken, (void)resourcePath, (void)loggingOn,
+        (void)eventModeUsed, (void)nRequiredIntermediateVariables;
+    if (logMessage) {
+        logMessage(instanceEnvironment, fmi3Error, "logStatusError",
+                   "fmi3InstantiateCoSimulation: " MODEL_NAME
+                   " supports model exchange only (use fmi3InstantiateModelExchange)");
+    }
+    return NULL;
+#else
     if (eventModeUsed) {
         if (logMessage) {
             logMessage(instanceEnvironment, fmi3Error, "logStatusError",
@@ -81,24 +122,10 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
         }
         return NULL;
     }
-    ctx = (Fmi3Context *)calloc(1, sizeof *ctx);
-    if (!ctx) {
-        return NULL;
-    }
-    ctx->environment = instanceEnvironment;
-    ctx->log_message = logMessage;
-    inst = flx_instantiate(3, instanceName, instantiationToken, resourcePath, loggingOn,
-                           fmi3_log_sink, ctx);
-    if (!inst) {
-        if (logMessage && (!instantiationToken || strcmp(instantiationToken, INSTANTIATION_TOKEN))) {
-            logMessage(instanceEnvironment, fmi3Error, "logStatusError",
-                       "fmi3InstantiateCoSimulation: instantiationToken mismatch for " MODEL_NAME
-                       ": expected " INSTANTIATION_TOKEN " (rebuild the FMU)");
-        }
-        free(ctx);
-        return NULL;
-    }
-    return inst;
+    return flx_fmi3_instantiate(FLX_CO_SIMULATION_INSTANCE, "fmi3InstantiateCoSimulation",
+                                instanceName, instantiationToken, resourcePath, loggingOn,
+                                instanceEnvironment, logMessage);
+#endif
 }
 
 fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName,
@@ -149,6 +176,11 @@ fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
 
 fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
     CHECK_INSTANCE();
+#ifdef FLX_MODEL_EXCHANGE
+    if (INST->interface == FLX_MODEL_EXCHANGE_INSTANCE) {
+        return (fmi3Status)flx_me_enter_event_mode(INST, "fmi3EnterEventMode");
+    }
+#endif
     return (fmi3Status)flx_unsupported(INST, "fmi3EnterEventMode", "hasEventMode is false");
 }
 
@@ -164,161 +196,96 @@ fmi3Status fmi3Reset(fmi3Instance instance) {
 
 /* ---- getting and setting variable values ------------------------------------------------------ */
 
-static fmi3Status check_counts(ModelInstance *inst, const char *function, size_t nvr,
-                               size_t nValues) {
-    if (nvr != nValues) {
-        return (fmi3Status)flx_fail(inst,
-                                    "%s: nValues = %u but nValueReferences = %u: expected equal "
-                                    "counts (all variables of %s are scalars)",
-                                    function, (unsigned)nValues, (unsigned)nvr, MODEL_NAME);
-    }
-    return fmi3OK;
-}
-
-fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                          size_t nValueReferences, fmi3Float64 values[], size_t nValues) {
-    CHECK_INSTANCE();
-    if (check_counts(INST, "fmi3GetFloat64", nValueReferences, nValues) != fmi3OK) {
-        return fmi3Error;
-    }
-    return (fmi3Status)flx_get_float64(INST, "fmi3GetFloat64", valueReferences, nValueReferences,
-                                       values);
-}
-
-fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                          size_t nValueReferences, const fmi3Float64 values[], size_t nValues) {
-    CHECK_INSTANCE();
-    if (check_counts(INST, "fmi3SetFloat64", nValueReferences, nValues) != fmi3OK) {
-        return fmi3Error;
-    }
-    return (fmi3Status)flx_set_float64(INST, "fmi3SetFloat64", valueReferences, nValueReferences,
-                                       values);
-}
-
-fmi3Status fmi3GetInt32(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                        size_t nValueReferences, fmi3Int32 values[], size_t nValues) {
-    CHECK_INSTANCE();
-    if (check_counts(INST, "fmi3GetInt32", nValueReferences, nValues) != fmi3OK) {
-        return fmi3Error;
-    }
-    return (fmi3Status)flx_get_int32(INST, "fmi3GetInt32", valueReferences, nValueReferences,
-                                     values);
-}
-
-fmi3Status fmi3SetInt32(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                        size_t nValueReferences, const fmi3Int32 values[], size_t nValues) {
-    CHECK_INSTANCE();
-    if (check_counts(INST, "fmi3SetInt32", nValueReferences, nValues) != fmi3OK) {
-        return fmi3Error;
-    }
-    return (fmi3Status)flx_set_int32(INST, "fmi3SetInt32", valueReferences, nValueReferences,
-                                     values);
-}
-
-fmi3Status fmi3GetBoolean(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                          size_t nValueReferences, fmi3Boolean values[], size_t nValues) {
-    CHECK_INSTANCE();
-    if (check_counts(INST, "fmi3GetBoolean", nValueReferences, nValues) != fmi3OK) {
-        return fmi3Error;
-    }
-    return (fmi3Status)flx_get_boolean(INST, "fmi3GetBoolean", valueReferences, nValueReferences,
-                                       values);
-}
-
-fmi3Status fmi3SetBoolean(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                          size_t nValueReferences, const fmi3Boolean values[], size_t nValues) {
-    CHECK_INSTANCE();
-    if (check_counts(INST, "fmi3SetBoolean", nValueReferences, nValues) != fmi3OK) {
-        return fmi3Error;
-    }
-    return (fmi3Status)flx_set_boolean(INST, "fmi3SetBoolean", valueReferences, nValueReferences,
-                                       values);
-}
-
-fmi3Status fmi3GetString(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                         size_t nValueReferences, fmi3String values[], size_t nValues) {
-    CHECK_INSTANCE();
-    if (check_counts(INST, "fmi3GetString", nValueReferences, nValues) != fmi3OK) {
-        return fmi3Error;
-    }
-    return (fmi3Status)flx_get_string(INST, "fmi3GetString", valueReferences, nValueReferences,
-                                      values);
-}
-
-fmi3Status fmi3SetString(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                         size_t nValueReferences, const fmi3String values[], size_t nValues) {
-    CHECK_INSTANCE();
-    if (check_counts(INST, "fmi3SetString", nValueReferences, nValues) != fmi3OK) {
-        return fmi3Error;
-    }
-    return (fmi3Status)flx_set_string(INST, "fmi3SetString", valueReferences, nValueReferences,
-                                      values);
-}
-
-/* Types the models do not use: an empty request is fine, anything else is an error. */
-#define NO_VARIABLES_OF_TYPE(fn, type_name)                                                        \
-    CHECK_INSTANCE();                                                                              \
-    (void)valueReferences;                                                                         \
-    if (nValueReferences == 0) {                                                                   \
-        return fmi3OK;                                                                             \
-    }                                                                                              \
-    return (fmi3Status)flx_fail(INST, "%s: %s has no " type_name " variables (value reference %u)", \
-                                #fn, MODEL_NAME, (unsigned)valueReferences[0])
-
-#define GETTER(fn, T, type_name)                                                                   \
+/* nValues counts array elements (row-major); Enumeration variables use fmi3Get/SetInt64. */
+#define FMI3_GETTER(fn, T, flx_type)                                                               \
     fmi3Status fn(fmi3Instance instance, const fmi3ValueReference valueReferences[],               \
                   size_t nValueReferences, T values[], size_t nValues) {                           \
-        (void)values, (void)nValues;                                                               \
-        NO_VARIABLES_OF_TYPE(fn, type_name);                                                       \
+        CHECK_INSTANCE();                                                                          \
+        return (fmi3Status)flx_get_values(INST, #fn, flx_type, valueReferences, nValueReferences,  \
+                                          (void *)values, nValues);                                \
     }
-#define SETTER(fn, T, type_name)                                                                   \
+#define FMI3_SETTER(fn, T, flx_type)                                                               \
     fmi3Status fn(fmi3Instance instance, const fmi3ValueReference valueReferences[],               \
                   size_t nValueReferences, const T values[], size_t nValues) {                     \
-        (void)values, (void)nValues;                                                               \
-        NO_VARIABLES_OF_TYPE(fn, type_name);                                                       \
+        CHECK_INSTANCE();                                                                          \
+        return (fmi3Status)flx_set_values(INST, #fn, flx_type, valueReferences, nValueReferences,  \
+                                          (const void *)values, nValues);                          \
     }
 
-GETTER(fmi3GetFloat32, fmi3Float32, "Float32")
-GETTER(fmi3GetInt8, fmi3Int8, "Int8")
-GETTER(fmi3GetUInt8, fmi3UInt8, "UInt8")
-GETTER(fmi3GetInt16, fmi3Int16, "Int16")
-GETTER(fmi3GetUInt16, fmi3UInt16, "UInt16")
-GETTER(fmi3GetUInt32, fmi3UInt32, "UInt32")
-GETTER(fmi3GetInt64, fmi3Int64, "Int64")
-GETTER(fmi3GetUInt64, fmi3UInt64, "UInt64")
-SETTER(fmi3SetFloat32, fmi3Float32, "Float32")
-SETTER(fmi3SetInt8, fmi3Int8, "Int8")
-SETTER(fmi3SetUInt8, fmi3UInt8, "UInt8")
-SETTER(fmi3SetInt16, fmi3Int16, "Int16")
-SETTER(fmi3SetUInt16, fmi3UInt16, "UInt16")
-SETTER(fmi3SetUInt32, fmi3UInt32, "UInt32")
-SETTER(fmi3SetInt64, fmi3Int64, "Int64")
-SETTER(fmi3SetUInt64, fmi3UInt64, "UInt64")
+/* fmi3Boolean is C99 bool, fmi3ValueReference uint32_t: the core takes them as they are. */
+typedef char fmi3_boolean_is_bool[sizeof(fmi3Boolean) == sizeof(bool) ? 1 : -1];
+
+FMI3_GETTER(fmi3GetFloat32, fmi3Float32, FLX_FLOAT32)
+FMI3_GETTER(fmi3GetFloat64, fmi3Float64, FLX_FLOAT64)
+FMI3_GETTER(fmi3GetInt8, fmi3Int8, FLX_INT8)
+FMI3_GETTER(fmi3GetUInt8, fmi3UInt8, FLX_UINT8)
+FMI3_GETTER(fmi3GetInt16, fmi3Int16, FLX_INT16)
+FMI3_GETTER(fmi3GetUInt16, fmi3UInt16, FLX_UINT16)
+FMI3_GETTER(fmi3GetInt32, fmi3Int32, FLX_INT32)
+FMI3_GETTER(fmi3GetUInt32, fmi3UInt32, FLX_UINT32)
+FMI3_GETTER(fmi3GetInt64, fmi3Int64, FLX_INT64)
+FMI3_GETTER(fmi3GetUInt64, fmi3UInt64, FLX_UINT64)
+FMI3_GETTER(fmi3GetBoolean, fmi3Boolean, FLX_BOOLEAN)
+FMI3_GETTER(fmi3GetString, fmi3String, FLX_STRING)
+FMI3_SETTER(fmi3SetFloat32, fmi3Float32, FLX_FLOAT32)
+FMI3_SETTER(fmi3SetFloat64, fmi3Float64, FLX_FLOAT64)
+FMI3_SETTER(fmi3SetInt8, fmi3Int8, FLX_INT8)
+FMI3_SETTER(fmi3SetUInt8, fmi3UInt8, FLX_UINT8)
+FMI3_SETTER(fmi3SetInt16, fmi3Int16, FLX_INT16)
+FMI3_SETTER(fmi3SetUInt16, fmi3UInt16, FLX_UINT16)
+FMI3_SETTER(fmi3SetInt32, fmi3Int32, FLX_INT32)
+FMI3_SETTER(fmi3SetUInt32, fmi3UInt32, FLX_UINT32)
+FMI3_SETTER(fmi3SetInt64, fmi3Int64, FLX_INT64)
+FMI3_SETTER(fmi3SetUInt64, fmi3UInt64, FLX_UINT64)
+FMI3_SETTER(fmi3SetBoolean, fmi3Boolean, FLX_BOOLEAN)
+FMI3_SETTER(fmi3SetString, fmi3String, FLX_STRING)
 
 fmi3Status fmi3GetBinary(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                          size_t nValueReferences, size_t valueSizes[], fmi3Binary values[],
                          size_t nValues) {
-    (void)valueSizes, (void)values, (void)nValues;
-    NO_VARIABLES_OF_TYPE(fmi3GetBinary, "Binary");
+    CHECK_INSTANCE();
+    return (fmi3Status)flx_get_binary(INST, "fmi3GetBinary", valueReferences, nValueReferences,
+                                      valueSizes, values, nValues);
 }
 
 fmi3Status fmi3SetBinary(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                          size_t nValueReferences, const size_t valueSizes[],
                          const fmi3Binary values[], size_t nValues) {
-    (void)valueSizes, (void)values, (void)nValues;
-    NO_VARIABLES_OF_TYPE(fmi3SetBinary, "Binary");
+    CHECK_INSTANCE();
+    return (fmi3Status)flx_set_binary(INST, "fmi3SetBinary", valueReferences, nValueReferences,
+                                      valueSizes, values, nValues);
 }
+
+/* The FMU has no clocks: an empty request is fine, anything else is an error. */
+#define NO_CLOCKS(fn)                                                                              \
+    CHECK_INSTANCE();                                                                              \
+    (void)values;                                                                                  \
+    if (nValueReferences == 0) {                                                                   \
+        return fmi3OK;                                                                             \
+    }                                                                                              \
+    return (fmi3Status)flx_fail(INST, "%s: %s has no Clock variables (value reference %u)", #fn,   \
+                                MODEL_NAME, valueReferences ? (unsigned)valueReferences[0] : 0u)
 
 fmi3Status fmi3GetClock(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                         size_t nValueReferences, fmi3Clock values[]) {
-    (void)values;
-    NO_VARIABLES_OF_TYPE(fmi3GetClock, "Clock");
+    NO_CLOCKS(fmi3GetClock);
 }
 
 fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                         size_t nValueReferences, const fmi3Clock values[]) {
-    (void)values;
-    NO_VARIABLES_OF_TYPE(fmi3SetClock, "Clock");
+    NO_CLOCKS(fmi3SetClock);
+}
+
+/* ---- configuration mode (structural parameters; see values_fmi3.c) ------------------------- */
+
+fmi3Status fmi3EnterConfigurationMode(fmi3Instance instance) {
+    CHECK_INSTANCE();
+    return (fmi3Status)flx_enter_configuration(INST, "fmi3EnterConfigurationMode");
+}
+
+fmi3Status fmi3ExitConfigurationMode(fmi3Instance instance) {
+    CHECK_INSTANCE();
+    return (fmi3Status)flx_exit_configuration(INST, "fmi3ExitConfigurationMode");
 }
 
 /* ---- variable dependencies ---------------------------------------------------------------------- */
@@ -434,8 +401,8 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
     if (eventHandlingNeeded) {
         *eventHandlingNeeded = fmi3False;
     }
-    if (terminateSimulation) {
-        *terminateSimulation = fmi3False;
+    if (terminateSimulation) { /* after a completed step in which the model requested it */
+        *terminateSimulation = status <= FLX_WARNING && INST->data.terminate_requested;
     }
     if (earlyReturn) {
         *earlyReturn = fmi3False;

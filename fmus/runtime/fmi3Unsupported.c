@@ -1,8 +1,8 @@
 /*
- * fmi3Unsupported.c -- the FMI 3.0 functions outside co-simulation without event mode
- * (configuration mode, clocks, discrete states, model exchange, scheduled execution).
- * They are exported because masters resolve every symbol; each returns fmi3Error with a
- * message saying why. The co-simulation interface proper is in fmi3Functions.c.
+ * fmi3Unsupported.c -- the FMI 3.0 functions outside our feature set (clocks, evaluation of
+ * discrete states, scheduled execution; model exchange for models without it). They are
+ * exported because masters resolve every symbol; each returns fmi3Error with a message saying
+ * why. The interface proper is in fmi3Functions.c and fmi3ModelExchange.c.
  *
  * Symbols are not prefixed: fmi3Functions.h prefixes them only when FMI3_FUNCTION_PREFIX is
  * defined, which we do only for static linking (FLX_ENABLE_PREFIX without DISABLE_PREFIX).
@@ -12,16 +12,7 @@
 
 #include "fmi3_prelude.h"
 
-/* ---- configuration mode, clocks, discrete states (not provided) ------------------------------------ */
-
-
-fmi3Status fmi3EnterConfigurationMode(fmi3Instance instance) {
-    NOT_PROVIDED(fmi3EnterConfigurationMode, "the FMU has no structural parameters");
-}
-
-fmi3Status fmi3ExitConfigurationMode(fmi3Instance instance) {
-    NOT_PROVIDED(fmi3ExitConfigurationMode, "the FMU has no structural parameters");
-}
+/* ---- clocks, discrete states (not provided) ----------------------------------------------------- */
 
 fmi3Status fmi3GetIntervalDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                                   size_t nValueReferences, fmi3Float64 intervals[],
@@ -81,6 +72,7 @@ fmi3Status fmi3EvaluateDiscreteStates(fmi3Instance instance) {
     NOT_PROVIDED(fmi3EvaluateDiscreteStates, "hasEventMode is false");
 }
 
+#ifndef FLX_MODEL_EXCHANGE /* else in fmi3ModelExchange.c */
 fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discreteStatesNeedUpdate,
                                     fmi3Boolean *terminateSimulation,
                                     fmi3Boolean *nominalsOfContinuousStatesChanged,
@@ -158,6 +150,7 @@ fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nConti
     }
     return fmi3OK;
 }
+#endif
 
 /* ---- scheduled execution (not provided) -------------------------------------------------------------- */
 

@@ -1,7 +1,7 @@
 /*
- * fmi3_prelude.h -- what both FMI 3.0 translation units (fmi3Functions.c, fmi3Unsupported.c)
- * need first: the model's generated identifiers, the FMI 3.0 declarations with the symbol prefix
- * decided once, and the instance-cast / argument-check macros.
+ * fmi3_prelude.h -- what the FMI 3.0 translation units (fmi3Functions.c, fmi3Unsupported.c,
+ * fmi3ModelExchange.c) need first: the model's generated identifiers, the FMI 3.0 declarations
+ * with the symbol prefix decided once, and the instance-cast / argument-check macros.
  *
  * Symbols are not prefixed: fmi3Functions.h prefixes them only when FMI3_FUNCTION_PREFIX is
  * defined, which we do only for static linking (FLX_ENABLE_PREFIX without DISABLE_PREFIX).
@@ -27,6 +27,13 @@
             return fmi3Error;                                                                      \
         }                                                                                          \
     } while (0)
+
+/* fmi3InstantiateCoSimulation / fmi3InstantiateModelExchange (fmi3Functions.c). */
+fmi3Instance flx_fmi3_instantiate(FlxInterface interface, const char *function,
+                                  fmi3String instanceName, fmi3String instantiationToken,
+                                  fmi3String resourcePath, fmi3Boolean loggingOn,
+                                  fmi3InstanceEnvironment instanceEnvironment,
+                                  fmi3LogMessageCallback logMessage);
 
 #define NOT_PROVIDED(fn, reason)                                                                   \
     CHECK_INSTANCE();                                                                              \

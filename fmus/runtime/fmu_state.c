@@ -18,13 +18,16 @@ typedef struct {
     uint64_t checksum;              /* FNV-1a of the serialized bytes (0 while computing) */
     char token[64];                 /* INSTANTIATION_TOKEN of the model that saved it */
     int32_t mode;                   /* FlxMode at the time of saving */
+    int32_t interface;              /* FlxInterface of the instance that saved it */
     double start_time;
     int32_t stop_time_defined;
     double stop_time;
     ModelData data;
 } FlxSavedState;
 
-#define STATE_MODES (FLX_MODE_INSTANTIATED | FLX_MODE_INITIALIZATION | FLX_MODE_STEP | FLX_MODE_TERMINATED)
+#define STATE_MODES                                                                                \
+    (FLX_MODE_INSTANTIATED | FLX_MODE_INITIALIZATION | FLX_MODE_STEP | FLX_MODE_TERMINATED |      \
+     FLX_MODE_EVENT | FLX_MODE_CONTINUOUS_TIME)
 
 static void fill_state(const ModelInstance *inst, FlxSavedState *s) {
     memset(s, 0, sizeof *s);
@@ -32,6 +35,7 @@ static void fill_state(const ModelInstance *inst, FlxSavedState *s) {
     s->size = (uint32_t)sizeof *s;
     strncpy(s->token, INSTANTIATION_TOKEN, sizeof s->token - 1);
     s->mode = (int32_t)inst->mode;
+    s->interface = (int32_t)inst->interface;
     s->start_time = inst->start_time;
     s->stop_time_defined = inst->stop_time_defined ? 1 : 0;
     s->stop_time = inst->stop_time;
@@ -51,6 +55,12 @@ static bool state_valid(ModelInstance *inst, const char *function, const FlxSave
     }
     if (!(s->mode & STATE_MODES)) {
         flx_fail(inst, "%s: the FMU state holds an invalid mode %ld", function, (long)s->mode);
+        return false;
+    }
+    if (s->interface != (int32_t)inst->interface) {
+        flx_fail(inst, "%s: the FMU state was saved by a %s instance, this is a %s instance", function,
+                 s->interface == FLX_MODEL_EXCHANGE_INSTANCE ? "model-exchange" : "co-simulation",
+                 inst->interface == FLX_MODEL_EXCHANGE_INSTANCE ? "model-exchange" : "co-simulation");
         return false;
     }
     return true;

@@ -1,7 +1,9 @@
 /*
  * instance.c -- version-neutral core of the FMI runtime: instance lifecycle, mode state
- * machine, logging, and running the model functions (with backup/restore on failure).
- * values.c holds get/set by value reference, fmu_state.c the FMU state copies.
+ * machine, logging, and running the model functions (with backup/restore on failure),
+ * termination and discard requests of the model. values.c holds get/set by value reference,
+ * values_fmi3.c Binary values and configuration mode, model_exchange.c the model-exchange
+ * state machine, fmu_state.c the FMU state copies.
  *
  * Error policy (FMI 2.0 sec. 2.1.3 / FMI 3.0 sec. 2.2.3): every call that returns an
  * error leaves the instance in the error state (only get, reset and free allowed until
@@ -19,7 +21,7 @@
 /* Modes in which a kind of call is allowed. */
 #define MODES_ANY_BUT_FATAL                                                                       \
     (FLX_MODE_INSTANTIATED | FLX_MODE_INITIALIZATION | FLX_MODE_STEP | FLX_MODE_TERMINATED |      \
-     FLX_MODE_ERROR)
+     FLX_MODE_ERROR | FLX_MODE_EVENT | FLX_MODE_CONTINUOUS_TIME | FLX_MODE_CONFIGURATION)
 
 /* ---- small helpers ------------------------------------------------------------------- */
 
@@ -40,6 +42,9 @@ const char *flx_mode_name(FlxMode mode) {
     case FLX_MODE_TERMINATED: return "Terminated";
     case FLX_MODE_ERROR: return "Error";
     case FLX_MODE_FATAL: return "Fatal";
+    case FLX_MODE_EVENT: return "Event";
+    case FLX_MODE_CONTINUOUS_TIME: return "Continuous-Time";
+    case FLX_MODE_CONFIGURATION: return "Configuration";
     }
     return "unknown";
 }
@@ -81,7 +86,7 @@ static void vlog(ModelInstance *inst, FlxStatus status, const char *fmt, va_list
     inst->log_sink(inst, status, category_name(status), inst->message);
 }
 
-static void log_status(ModelInstance *inst, FlxStatus status, const char *fmt, ...) {
+void flx_log_status(ModelInstance *inst, FlxStatus status, const char *fmt, ...) {
     va_list args;
     va_start(args, fmt);
     vlog(inst, status, fmt, args);
@@ -135,14 +140,14 @@ bool flx_allowed(ModelInstance *inst, const char *function, unsigned mode_mask) 
         return true;
     }
     if (inst->mode == FLX_MODE_FATAL) {
-        log_status(inst, FLX_ERROR,
-                   "%s must not be called after a fatal error: only free the instance", function);
+        flx_log_status(inst, FLX_ERROR,
+                       "%s must not be called after a fatal error: only free the instance", function);
         return false;
     }
     if (inst->mode == FLX_MODE_ERROR) {
-        log_status(inst, FLX_ERROR,
-                   "%s must not be called in the error state: reset or free the instance first",
-                   function);
+        flx_log_status(inst, FLX_ERROR,
+                       "%s must not be called in the error state: reset or free the instance first",
+                       function);
         return false;
     }
     flx_fail(inst, "%s must not be called in %s mode", function, flx_mode_name(inst->mode));
@@ -159,18 +164,65 @@ const char *flx_resource_dir(ModelInstance *inst) {
     return inst->resource_dir ? inst->resource_dir : "";
 }
 
+void flx_request_terminate(ModelInstance *inst, const char *reason) {
+    if (!inst->data.terminate_requested) {
+        snprintf(inst->terminate_reason, sizeof inst->terminate_reason, "%s", reason ? reason : "");
+    }
+    inst->data.terminate_requested = true;
+}
+
+ModelStatus flx_discard(ModelInstance *inst, const char *fmt, ...) {
+    va_list args;
+    va_start(args, fmt);
+    vsnprintf(inst->reason, sizeof inst->reason, fmt, args);
+    va_end(args);
+    return MODEL_DISCARD;
+}
+
+/* Before a model call: no reason yet; remember whether termination was already requested. */
+static bool begin_model_call(ModelInstance *inst) {
+    inst->reason[0] = '\0';
+    return inst->data.terminate_requested;
+}
+
+/* After a successful model call: log a new termination request (logEvents). */
+static void log_new_termination(ModelInstance *inst, const char *function, bool was_requested) {
+    if (inst->data.terminate_requested && !was_requested) {
+        flx_log_status(inst, FLX_OK, "%s: %s requests to terminate the simulation at t = %.16g: %s",
+                       function, MODEL_NAME, inst->data.time, inst->terminate_reason);
+    }
+}
+
 /* ---- running model functions ---------------------------------------------------------- */
 
 /* Non-finite Float64 values must never leave the FMU: check what the model computed. */
 FlxStatus flx_check_model_values(ModelInstance *inst, const char *function) {
-    size_t i;
+    size_t i, k;
     for (i = 0; i < flx_n_variables; i++) {
         const FlxVariable *v = &flx_variables[i];
-        if (v->type == FLX_FLOAT64 && !isfinite(inst->data.f64[v->index])) {
-            return flx_fail(inst,
-                            "%s: the model computed a non-finite value %s.%s = %g (expected a "
-                            "finite number; this is a bug or an unchecked singularity of the model)",
-                            function, MODEL_NAME, v->name, inst->data.f64[v->index]);
+        size_t n;
+        if (v->type != FLX_FLOAT64 && v->type != FLX_FLOAT32 && v->type != FLX_BINARY) {
+            continue;
+        }
+        if (v->type == FLX_BINARY) {
+            if (inst->data.bin_size[v->index] > v->capacity) {
+                return flx_fail(inst, "%s: the model set %s.%s to %u bytes: expected at most %u",
+                                function, MODEL_NAME, v->name, (unsigned)inst->data.bin_size[v->index],
+                                (unsigned)v->capacity);
+            }
+            continue;
+        }
+        n = v->n_dims ? flx_element_count(&inst->data, v) : 1;
+        for (k = 0; k < n; k++) {
+            double x = v->type == FLX_FLOAT64 ? inst->data.f64[v->index + (int)k]
+                                              : (double)inst->data.f32[v->index + (int)k];
+            if (!isfinite(x)) {
+                return flx_fail(inst,
+                                "%s: the model computed a non-finite value %s.%s = %g (expected a "
+                                "finite number; this is a bug or an unchecked singularity of the "
+                                "model)%s",
+                                function, MODEL_NAME, v->name, x, v->n_dims ? " (array element)" : "");
+            }
         }
     }
     return FLX_OK;
@@ -180,6 +232,7 @@ FlxStatus flx_check_model_values(ModelInstance *inst, const char *function) {
 FlxStatus flx_run_model(ModelInstance *inst, const char *function, ModelStatus (*fn)(ModelInstance *)) {
     ModelStatus ms;
     FlxStatus status;
+    bool was_requested = begin_model_call(inst);
     memcpy(&inst->step_backup, &inst->data, sizeof inst->data);
     ms = fn(inst);
     status = (FlxStatus)ms;
@@ -189,16 +242,19 @@ FlxStatus flx_run_model(ModelInstance *inst, const char *function, ModelStatus (
             return FLX_ERROR;
         }
         inst->data.outputs_stale = false;
+        log_new_termination(inst, function, was_requested);
         return status;
     }
     memcpy(&inst->data, &inst->step_backup, sizeof inst->data);
     if (status == FLX_DISCARD) {
+        flx_log_status(inst, FLX_DISCARD, "%s: %s discarded the call%s%s", function, MODEL_NAME,
+                       inst->reason[0] ? ": " : "", inst->reason);
         return status;
     }
     if (status != FLX_FATAL) {
         status = FLX_ERROR;
     }
-    log_status(inst, status, "%s: %s failed (see the messages above)", function, MODEL_NAME);
+    flx_log_status(inst, status, "%s: %s failed (see the messages above)", function, MODEL_NAME);
     enter_error(inst, status);
     return status;
 }
@@ -208,6 +264,17 @@ FlxStatus flx_refresh_outputs(ModelInstance *inst, const char *function) {
     if (!inst->data.outputs_stale) {
         return FLX_OK;
     }
+#ifdef FLX_MODEL_EXCHANGE
+    if (inst->interface == FLX_MODEL_EXCHANGE_INSTANCE) {
+        if (inst->mode & (FLX_MODE_EVENT | FLX_MODE_CONTINUOUS_TIME)) {
+            return flx_run_model(inst, function, flx_me_evaluate);
+        }
+        if (inst->mode == FLX_MODE_INITIALIZATION) {
+            return flx_run_model(inst, function, flx_me_initialize);
+        }
+        return FLX_OK;
+    }
+#endif
     if (inst->mode == FLX_MODE_STEP) {
         return flx_run_model(inst, function, model_update_outputs);
     }
@@ -228,14 +295,15 @@ static void load_start_values(ModelInstance *inst) {
     inst->data.outputs_stale = true;
 }
 
-ModelInstance *flx_instantiate(int fmi_version, const char *instance_name, const char *token,
-                               const char *resource_dir, bool logging_on, FlxLogSink sink,
-                               void *wrapper_context) {
+ModelInstance *flx_instantiate(int fmi_version, FlxInterface interface, const char *instance_name,
+                               const char *token, const char *resource_dir, bool logging_on,
+                               FlxLogSink sink, void *wrapper_context) {
     ModelInstance *inst = (ModelInstance *)calloc(1, sizeof(ModelInstance));
     if (!inst) {
         return NULL;
     }
     inst->fmi_version = fmi_version;
+    inst->interface = interface;
     inst->log_sink = sink;
     inst->wrapper_context = wrapper_context;
     inst->logging_on = logging_on;
@@ -250,18 +318,20 @@ ModelInstance *flx_instantiate(int fmi_version, const char *instance_name, const
         return NULL;
     }
     if (!token || strcmp(token, INSTANTIATION_TOKEN) != 0) {
-        log_status(inst, FLX_ERROR,
-                   "instantiation token mismatch for %s: expected %s, got %s (the "
-                   "modelDescription.xml does not belong to this binary; rebuild the FMU)",
-                   MODEL_NAME, INSTANTIATION_TOKEN, token ? token : "(null)");
+        flx_log_status(inst, FLX_ERROR,
+                       "instantiation token mismatch for %s: expected %s, got %s (the "
+                       "modelDescription.xml does not belong to this binary; rebuild the FMU)",
+                       MODEL_NAME, INSTANTIATION_TOKEN, token ? token : "(null)");
         free(inst->instance_name);
         free(inst->resource_dir);
         free(inst);
         return NULL;
     }
     load_start_values(inst);
-    log_status(inst, FLX_OK, "instantiated %s (FMI %d) with resources at '%s'", MODEL_NAME,
-               fmi_version, inst->resource_dir);
+    flx_log_status(inst, FLX_OK, "instantiated %s (FMI %d, %s) with resources at '%s'", MODEL_NAME,
+                   fmi_version,
+                   interface == FLX_MODEL_EXCHANGE_INSTANCE ? "model exchange" : "co-simulation",
+                   inst->resource_dir);
     return inst;
 }
 
@@ -338,22 +408,35 @@ FlxStatus flx_enter_initialization(ModelInstance *inst, const char *function, do
 
 FlxStatus flx_exit_initialization(ModelInstance *inst, const char *function) {
     FlxStatus status;
+    ModelStatus (*initialize)(ModelInstance *) = model_initialize;
+    FlxMode next = FLX_MODE_STEP;
     if (!flx_allowed(inst, function, FLX_MODE_INITIALIZATION)) {
         return FLX_ERROR;
     }
+#ifdef FLX_MODEL_EXCHANGE
+    if (inst->interface == FLX_MODEL_EXCHANGE_INSTANCE) {
+        initialize = flx_me_initialize; /* outputs, derivatives and event indicators too */
+        next = FLX_MODE_EVENT;
+    }
+#endif
     inst->data.time = inst->start_time;
-    status = flx_run_model(inst, function, model_initialize);
+    status = flx_run_model(inst, function, initialize);
     if (status == FLX_DISCARD) {
         return flx_fail(inst, "%s: %s could not be initialized", function, MODEL_NAME);
     }
     if (status <= FLX_WARNING) {
-        inst->mode = FLX_MODE_STEP;
+        inst->mode = next;
+        inst->data.event_time = inst->start_time;
+        inst->data.cis_time[0] = inst->data.cis_time[1] = inst->start_time;
     }
     return status;
 }
 
 FlxStatus flx_terminate(ModelInstance *inst, const char *function) {
-    if (!flx_allowed(inst, function, FLX_MODE_STEP)) {
+    unsigned modes = inst->interface == FLX_MODEL_EXCHANGE_INSTANCE
+                         ? (FLX_MODE_EVENT | FLX_MODE_CONTINUOUS_TIME)
+                         : FLX_MODE_STEP;
+    if (!flx_allowed(inst, function, modes)) {
         return FLX_ERROR;
     }
     inst->mode = FLX_MODE_TERMINATED;
@@ -379,8 +462,15 @@ FlxStatus flx_do_step(ModelInstance *inst, const char *function, double current_
     double tolerance;
     ModelStatus ms;
     FlxStatus status;
+    bool was_requested;
     if (!flx_allowed(inst, function, FLX_MODE_STEP)) {
         return FLX_ERROR;
+    }
+    if (d->terminate_requested) {
+        return flx_fail(inst,
+                        "%s: %s requested to terminate the simulation at t = %.16g (%s): call "
+                        "fmi%dTerminate instead of another step",
+                        function, MODEL_NAME, d->time, inst->terminate_reason, inst->fmi_version);
     }
     if (!isfinite(current_point) || !isfinite(step_size) || step_size < 0.0) {
         return flx_fail(inst,
@@ -404,8 +494,13 @@ FlxStatus flx_do_step(ModelInstance *inst, const char *function, double current_
     if (step_size == 0.0) {
         return flx_refresh_outputs(inst, function);
     }
+    was_requested = begin_model_call(inst);
     memcpy(&inst->step_backup, d, sizeof *d);
+#ifdef FLX_CO_SIMULATION
     ms = model_do_step(inst, step_size);
+#else
+    ms = MODEL_ERROR; /* unreachable: no co-simulation instance without co-simulation */
+#endif
     status = (FlxStatus)ms;
     if (status <= FLX_WARNING) {
         if (flx_check_model_values(inst, function) != FLX_OK) {
@@ -414,19 +509,21 @@ FlxStatus flx_do_step(ModelInstance *inst, const char *function, double current_
         }
         d->time = current_point + step_size;
         d->outputs_stale = false;
+        log_new_termination(inst, function, was_requested);
         return status;
     }
     memcpy(d, &inst->step_backup, sizeof *d);
     if (status == FLX_DISCARD) {
-        log_status(inst, FLX_DISCARD, "%s: %s discarded the step from t = %.16g by %.16g", function,
-                   MODEL_NAME, current_point, step_size);
+        flx_log_status(inst, FLX_DISCARD, "%s: %s discarded the step from t = %.16g by %.16g%s%s",
+                       function, MODEL_NAME, current_point, step_size, inst->reason[0] ? ": " : "",
+                       inst->reason);
         return FLX_DISCARD;
     }
     if (status != FLX_FATAL) {
         status = FLX_ERROR;
     }
-    log_status(inst, status, "%s: %s failed in the step from t = %.16g by %.16g", function,
-               MODEL_NAME, current_point, step_size);
+    flx_log_status(inst, status, "%s: %s failed in the step from t = %.16g by %.16g", function,
+                   MODEL_NAME, current_point, step_size);
     enter_error(inst, status);
     return status;
 }

@@ -81,3 +81,17 @@ def test_container_in_libcosimpy_matches_master(robot_container):
     got = np.array(got)            # row k: values at t_{k+1}
     for j, name in enumerate(names):
         np.testing.assert_allclose(got[:, j], _ours(ours, s, name)[:-1], rtol=0, atol=1e-9, err_msg=name)
+
+
+@pytest.mark.parametrize("options,match", [
+    ({"interface": "model-exchange"}, "instance 'm' runs model exchange: fmpy's container steps co-simulation"),
+    ({"step_size": 0.005}, "instance 'm' has its own step_size"),
+])
+def test_container_refuses_what_fmpy_cannot_hold(tmp_path, gemseo_dir, options, match):
+    from cosim.container import export_container
+    from cosim.errors import SystemDefinitionError
+    from cosim.system import System
+
+    s = System("c", 0.01, 1.0).add_fmu("m", gemseo_dir / "Mass_Damper.fmu", **options)
+    with pytest.raises(SystemDefinitionError, match=match):
+        export_container(s, tmp_path / "c.fmu", outputs={"y": "m.y"})

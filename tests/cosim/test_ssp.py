@@ -72,3 +72,22 @@ def test_unsafe_or_broken_ssp(tmp_path):
     other.write_text("<root/>")
     with pytest.raises(SystemDefinitionError, match="not an SSP 1.0"):
         load_ssp(other)
+
+
+def test_model_exchange_options_and_loops_travel_through_ssp(tmp_path, gemseo_dir):
+    s = (System("me", 0.01, 0.5, loops="solve", loop_tolerance=1e-9)
+         .add_fmu("s1", gemseo_dir / "MassSpringSubSystem1.fmu", interface="model-exchange", solver="cvode",
+                  method="adams", rtol=1e-7)
+         .add_fmu("s2", gemseo_dir / "MassSpringSubSystem2.fmu", interface="co-simulation", step_size=0.005)
+         .connect("s1.x1", "s2.x1").connect("s2.x2", "s1.x2").record("s1.x1", "s2.x2"))
+    ssp = export_ssp(s, tmp_path / "me.ssp")
+    back = load_ssp(ssp, extract_to=tmp_path / "x")
+    assert back.components["s1"].options == {"interface": "model-exchange", "solver": "cvode", "method": "adams",
+                                             "rtol": 1e-7}
+    assert back.components["s2"].options == {"interface": "co-simulation", "step_size": 0.005}
+    assert back.settings.loops == "solve" and back.settings.loop_tolerance == 1e-9
+    from fmpy.ssp.ssd import read_ssd
+
+    read_ssd(str(ssp), validate=True)  # still valid SSP 1.0
+    with Master(s, fmu_logging=False) as a, Master(back, fmu_logging=False) as b:
+        assert np.array_equal(a.run().data, b.run().data)

@@ -39,7 +39,7 @@ class Variable:
 
     name: str
     vr: int
-    type: str  # Float64 | Int32 | Boolean | String
+    type: str  # Float64 | Int32 | Boolean | String (| the other FMI 3 types of the test models)
     causality: str
     variability: str
     start: Any = None
@@ -48,7 +48,9 @@ class Variable:
 
 
 _TYPE_NAMES = {"Real": "Float64", "Float64": "Float64", "Integer": "Int32", "Int32": "Int32",
-               "Boolean": "Boolean", "String": "String", "Enumeration": "Int32"}
+               "Boolean": "Boolean", "String": "String", "Enumeration": "Int32",
+               **{t: t for t in ("Float32", "Int8", "UInt8", "Int16", "UInt16", "UInt32", "Int64", "UInt64",
+                                 "Binary")}}
 
 
 def model_variables(description: Any) -> list[Variable]:
@@ -59,7 +61,7 @@ def model_variables(description: Any) -> list[Variable]:
             continue
         start = v.start
         type_ = _TYPE_NAMES[v.type]
-        if start is not None:
+        if start is not None and not getattr(v, "dimensions", None):  # arrays keep their text
             if type_ == "Float64":
                 start = float(start)
             elif type_ == "Int32":
@@ -85,8 +87,27 @@ def _fmi2_log(env: Any, name: bytes, status: int, category: bytes, message: byte
 _FMI2_LOGGER = fmi2CallbackLoggerTYPE(_fmi2_log)
 
 
+class FmuStateCalls:
+    """get/set/free FMU state of an instance with ``raw`` (an fmpy FMU object) and ``fmi`` (2 or 3)."""
+
+    def get_state(self) -> Any:
+        return self.raw.getFMUState() if self.fmi == 3 else self.raw.getFMUstate()
+
+    def set_state(self, state: Any) -> None:
+        if self.fmi == 3:
+            self.raw.setFMUState(state)
+        else:
+            self.raw.setFMUstate(state)
+
+    def free_state(self, state: Any) -> None:
+        if self.fmi == 3:
+            self.raw.freeFMUState(state)
+        else:
+            self.raw.freeFMUstate(state)
+
+
 @dataclass
-class Slave:
+class Slave(FmuStateCalls):
     """One instance of a co-simulation FMU (FMI 2 or 3) driven through fmpy.
 
     Parameters
@@ -250,20 +271,6 @@ class Slave:
 
     # ---- FMU state --------------------------------------------------------------------------------
 
-    def get_state(self) -> Any:
-        return self.raw.getFMUState() if self.fmi == 3 else self.raw.getFMUstate()
-
-    def set_state(self, state: Any) -> None:
-        if self.fmi == 3:
-            self.raw.setFMUState(state)
-        else:
-            self.raw.setFMUstate(state)
-
-    def free_state(self, state: Any) -> None:
-        if self.fmi == 3:
-            self.raw.freeFMUState(state)
-        else:
-            self.raw.freeFMUstate(state)
 
     def serialize(self, state: Any) -> bytes:
         return bytes(self.raw.serializeFMUState(state) if self.fmi == 3 else self.raw.serializeFMUstate(state))

@@ -3,7 +3,7 @@ successful get may return a non-finite Float64.
 
 Each FMU runs in a worker subprocess (this file run as a script), so a segfault is a test failure,
 not a dead pytest. Hypothesis generates >= 1,000 sequences per FMU (every built model, FMI 2 and
-3): random set/get of random value references (valid, wrong-type and unknown) with random values
+3; 100 per runtime test model of tests/fmu_models, co-simulation): random set/get of random value references (valid, wrong-type and unknown) with random values
 (NaN, +-Inf, huge, out of range, valid), doStep with random step sizes (0, negative, huge, NaN)
 and communication points, reset, get/set/free FMU state, (de)serialisation including corrupted
 bytes, terminate, mode changes in any order. A crash or a hang restarts the worker and fails the
@@ -131,13 +131,14 @@ def _worker_main(fmu: str) -> None:
 class Worker:
     """A subprocess running one FMU; restarted after a crash or a hang."""
 
-    def __init__(self, fmu: Path) -> None:
+    def __init__(self, fmu: Path, script: str = __file__) -> None:
         self.fmu = fmu
+        self.script = script  # the worker script (this file, or another with its own _worker_main)
         self.proc: subprocess.Popen[str] | None = None
         self.crashes = 0
 
     def start(self) -> None:
-        self.proc = subprocess.Popen([sys.executable, __file__, str(self.fmu)], stdin=subprocess.PIPE,
+        self.proc = subprocess.Popen([sys.executable, self.script, str(self.fmu)], stdin=subprocess.PIPE,
                                      stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, bufsize=1)
         ready = self._read(60.0)
         if ready != {"ready": True}:
@@ -186,7 +187,12 @@ def _strategies(variables: list[Any], fmi: int):
     ints = st.one_of(st.sampled_from([0, 1, -1, 2, 3, 2**31 - 1, -(2**31)]), st.integers(-(2**31), 2**31 - 1))
     strings = st.one_of(st.sampled_from(["", "x", "nonexistent.csv", "%s%n%d", "#r1#"]),
                         st.text(max_size=30), st.just("y" * 1500))
-    values = {"Float64": floats, "Int32": ints, "Boolean": st.booleans(), "String": strings}
+    values = {"Float64": floats, "Int32": ints, "Boolean": st.booleans(), "String": strings, "Float32": floats}
+    for name, bits, signed in (("Int8", 8, True), ("UInt8", 8, False), ("Int16", 16, True), ("UInt16", 16, False),
+                               ("UInt32", 32, False), ("Int64", 64, True), ("UInt64", 64, False)):
+        low, high = (-(2 ** (bits - 1)), 2 ** (bits - 1) - 1) if signed else (0, 2**bits - 1)
+        values[name] = st.one_of(st.sampled_from([low, high, 0, 1]), st.integers(low, high))
+    variables = [v for v in variables if v.type in values]  # (no Binary sets)
     vrs = [v.vr for v in variables] or [1]
     some_vr = st.one_of(st.sampled_from(vrs), st.sampled_from([0, 9999, 2**32 - 1]))
 
@@ -230,21 +236,35 @@ def _fmu_cases() -> list[Any]:
     return MODEL_FMI
 
 
+#: The runtime test models (tests/fmu_models) in co-simulation: fewer sequences each.
+TEST_MODEL_CASES = [pytest.param(m, v, id=f"{m}-fmi{v}") for m, v in
+                    (("BouncingBall", 2), ("Stair", 3), ("StateSpace", 3), ("AllTypes", 3))]
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("model, fmi", _fmu_cases())
 def test_random_call_sequences_never_crash(model: str, fmi: int, built_fmu) -> None:
+    _check_random_sequences(built_fmu(model, fmi), model, fmi, N_SEQUENCES)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("model, fmi", TEST_MODEL_CASES)
+def test_random_call_sequences_of_the_test_models_never_crash(model: str, fmi: int, test_fmu) -> None:
+    _check_random_sequences(test_fmu(model, fmi), model, fmi, max(N_SEQUENCES // 10, 1))
+
+
+def _check_random_sequences(path: Path, model: str, fmi: int, n_sequences: int) -> None:
     from hypothesis import HealthCheck, given, settings
 
     from fmu_harness import Slave
 
-    path = built_fmu(model, fmi)
     probe = Slave(path)
     variables = probe.variables
     probe.close()
     worker = Worker(path)
     reached = {"sequences": 0, "steps_ok": 0, "errors": 0}
 
-    @settings(max_examples=N_SEQUENCES, deadline=None, database=None, derandomize=True,
+    @settings(max_examples=n_sequences, deadline=None, database=None, derandomize=True,
               suppress_health_check=list(HealthCheck))
     @given(_strategies(variables, fmi))
     def check(ops: list[list[Any]]) -> None:
@@ -262,9 +282,9 @@ def test_random_call_sequences_never_crash(model: str, fmi: int, built_fmu) -> N
     finally:
         worker.stop()
     # the generator must actually reach step mode and provoke errors, or the test proves little
-    assert reached["sequences"] >= N_SEQUENCES
-    assert reached["steps_ok"] >= N_SEQUENCES // 5, reached
-    assert reached["errors"] >= N_SEQUENCES // 5, reached
+    assert reached["sequences"] >= n_sequences
+    assert reached["steps_ok"] >= n_sequences // 5, reached
+    assert reached["errors"] >= n_sequences // 5, reached
 
 
 if __name__ == "__main__":
