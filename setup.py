@@ -1,10 +1,12 @@
-"""setuptools hook: ``pip install .`` compiles the FMUs into the wheel's ``fmus/_built/``.
+"""setuptools hook: ``pip install .`` compiles the FMUs into the wheel's ``fmus/_built/`` and the
+master's C step kernel into ``cosim/_built/``.
 
 All metadata lives in ``pyproject.toml``; this file only extends ``build_py``: after the Python
 files are copied, it copies every FMU build input (runtime, models, numerics, CMake file, unit
 table) into the build tree, builds all FMUs for FMI 2.0 and 3.0 with ``fmus.build.build_all``
 and records the sources' fingerprint, so ``fmus.path()`` can tell whether the installed FMUs
-match the installed sources. Needs cmake and a C compiler (clear error otherwise).
+match the installed sources; then it compiles ``cosim/kernel/step_kernel.c`` with warnings as
+errors (``cosim.kernel_build.compile_kernel``). Needs cmake and a C compiler (clear error otherwise).
 """
 
 from __future__ import annotations
@@ -45,6 +47,20 @@ class BuildPyWithFmus(build_py):
         (built / fmu_cache.FINGERPRINT_FILE).write_text(fmu_cache.source_fingerprint(package_dst) + "\n")
         for p in paths:
             self.announce(f"built {p}", level=2)
+        sys.path.insert(0, str(ROOT))
+        try:
+            from cosim.kernel_build import compile_kernel
+        finally:
+            sys.path.pop(0)
+        kernel_dst = Path(self.build_lib) / "cosim"
+        (kernel_dst / "kernel").mkdir(parents=True, exist_ok=True)
+        for name in ("step_kernel.c", "step_kernel.h"):
+            shutil.copy2(ROOT / "cosim" / "kernel" / name, kernel_dst / "kernel" / name)
+        kernel_built = kernel_dst / "_built"
+        if kernel_built.exists():
+            shutil.rmtree(kernel_built)
+        library = compile_kernel(kernel_built, source_dir=kernel_dst / "kernel")
+        self.announce(f"built {library}", level=2)
 
 
 setup(cmdclass={"build_py": BuildPyWithFmus})

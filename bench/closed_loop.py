@@ -1,39 +1,55 @@
 """Benchmark: microseconds per 2 ms step of the full 2-DOF system with a controller in process.
 
-Prints, for the default scenario's system (plant + 2 amplifiers + 2 strain gauges + 2 encoders,
-Fig. 9 disturbance on sg1) with the controller in this process:
+For the default scenario's system (plant + 2 amplifiers + 2 strain gauges + 2 encoders, Fig. 9
+disturbance on sg1) with the controller (FOC by default) in this process, FMI 2 and FMI 3:
 
-* ``master``    wall time per communication step of an uninstrumented run;
-* ``raw calls`` the sum, per step, of the raw fmpy low-level FMI calls (fmi2SetReal, fmi2DoStep,
-  fmi2GetReal ... through the ctypes function pointers) that the master makes, each timed with
-  ``perf_counter`` in an instrumented rerun of the same scenario (same FMUs, same process);
-* ``controller`` the time per step spent in the control law's ``step``;
-* the real-time factor (2 ms / master time) and master / raw-call ratios, against the targets
-  >= 50x real time and <= 2x the raw-call sum.
+* ``master``      wall time per communication step of an uninstrumented run with the C step
+                  kernel (the default), and the real-time factor (targets <= 15 us, >= 130x);
+* ``python path`` the same with ``Master(kernel=False)``, the reference;
+* ``controller``  the law's ``step`` per step, and ``kernel`` the time inside the kernel's calls,
+                  both timed in an instrumented rerun of the same scenario (the timers' own cost
+                  measured and subtracted); ``master / (controller + kernel)`` is the Python glue
+                  left per step (target <= 1.3);
+* ``raw calls``   for the Python path: the sum per step of the raw FMI calls it makes, each timed.
 
 Each figure is the best of ``--repeat`` runs, the one least disturbed by other processes.
 
-Run: ``python bench/closed_loop.py [--duration S] [--controller NAME] [--fmi 2|3] [--repeat N]``.
+Run: ``python bench/closed_loop.py [--duration S] [--controller NAME] [--fmi 2 3] [--repeat N]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 import time
-from collections import defaultdict
+from pathlib import Path
 
-from cosim.master import Master
-from cosim.scenario import default_system, make_port
+_ROOT = Path(__file__).resolve().parent.parent
+if str(_ROOT) not in sys.path:
+    sys.path.insert(0, str(_ROOT))
+
+from cosim.master import Master  # noqa: E402
+from cosim.scenario import default_system, make_port  # noqa: E402
+
+
+def _timer_cost() -> float:
+    """Seconds one pair of perf_counter calls around a call adds (subtracted from timed sums)."""
+    n = 200_000
+    t0 = time.perf_counter()
+    for _ in range(n):
+        a = time.perf_counter()
+        _ = time.perf_counter() - a
+    return (time.perf_counter() - t0) / n
 
 
 class _Timed:
-    """Wrap a callable, accumulating the time spent in it (also into ``also``)."""
+    """Wrap a callable, accumulating the time spent in it."""
 
-    def __init__(self, fn, bucket: list[float], counter: list[int], also: list[float] | None = None) -> None:
+    def __init__(self, fn) -> None:
         self.fn = fn
-        self.bucket = bucket
-        self.counter = counter
-        self.also = also if also is not None else [0.0]
+        self.total = 0.0
+        self.calls = 0
         for attr in ("argtypes", "restype"):
             if hasattr(fn, attr):
                 setattr(self, attr, getattr(fn, attr))
@@ -41,100 +57,92 @@ class _Timed:
     def __call__(self, *args):
         t0 = time.perf_counter()
         r = self.fn(*args)
-        dt = time.perf_counter() - t0
-        self.bucket[0] += dt
-        self.also[0] += dt
-        self.counter[0] += 1
+        self.total += time.perf_counter() - t0
+        self.calls += 1
         return r
 
 
-class _InstrumentedMaster(Master):
-    """A Master whose raw FMI function pointers are wrapped by timers (before the closures bind them)."""
+class _KernelTimed(Master):
+    """A Master (kernel path) whose kernel calls are timed."""
+
+    def _kernel_for(self, *args, **kwargs):
+        kern = super()._kernel_for(*args, **kwargs)
+        self.kernel_timer = _Timed(kern.advance)
+        kern.advance = self.kernel_timer
+        return kern
+
+
+class _RawTimed(Master):
+    """A Master (Python path) whose raw FMI function pointers are timed (before the closures bind them)."""
 
     def _load(self) -> None:
         super()._load()
-        self.raw_time = [0.0]
-        self.raw_calls = [0]
-        self.per_function: dict[str, list[float]] = defaultdict(lambda: [0.0])
+        self.timers: list[_Timed] = []
         for inst in self.instances.values():
-            mine = self.per_function[f"{inst.name} set/get"]
             functions = inst.fmu._functions
             for name in list(functions):
-                if name[4:7] in ("Set", "Get") and not name.endswith(("Status", "FMUstate", "FMUState",
-                                                                      "DebugLogging")):
-                    functions[name] = _Timed(functions[name], self.raw_time, self.raw_calls, mine)
-            for name in ("fmi2DoStep", "fmi3DoStep"):
-                if name in inst.fmu._functions:
-                    inst.fmu._functions[name] = _Timed(inst.fmu._functions[name], self.raw_time, self.raw_calls,
-                                                       self.per_function[f"{inst.name} doStep"])
+                if name[4:7] in ("Set", "Get") and not name.endswith(("Status", "FMUstate", "FMUState", "DebugLogging")) \
+                        or name.endswith("DoStep"):
+                    functions[name] = _Timed(functions[name])
+                    self.timers.append(functions[name])
+
+
+def measure(fmi: int, controller: str | None, duration: float, repeat: int) -> dict[str, float]:
+    system = default_system(fmi=fmi)
+    system.settings.stop_time = max(system.settings.stop_time, duration)
+    port, name = make_port(system, controller)
+    cost = _timer_cost()
+    inner = port.exchange
+    out: dict[str, list[float]] = {k: [] for k in ("master", "python", "controller", "kernel", "raw")}
+    with Master(system) as fast, Master(system, kernel=False) as slow, _KernelTimed(system) as timed, \
+            _RawTimed(system, kernel=False) as raw:
+        for _ in range(repeat):
+            r = fast.run(port, duration=duration)
+            steps = r.metadata["steps_done"]
+            out["master"].append(r.metadata["us_per_step"])
+            out["python"].append(slow.run(port, duration=duration).metadata["us_per_step"])
+            ctrl = _Timed(inner)
+            port.exchange = ctrl  # the master binds port.exchange once per run
+            timed.run(port, duration=duration)
+            port.exchange = inner
+            k = timed.kernel_timer
+            out["controller"].append(1e6 * (ctrl.total - ctrl.calls * cost) / steps)
+            out["kernel"].append(1e6 * (k.total - k.calls * cost) / steps)
+            for t in raw.timers:
+                t.total, t.calls = 0.0, 0
+            raw.run(port, duration=duration)
+            out["raw"].append(1e6 * sum(t.total - t.calls * cost for t in raw.timers) / steps)
+    port.close()
+    best = {k: min(v) for k, v in out.items()}
+    best["steps"] = steps
+    best["controller_name"] = name
+    best["runs"] = out
+    return best
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--duration", type=float, default=14.0, help="simulated time per run [s]")
     ap.add_argument("--controller", default=None, help="control law (default: foc, else the PD test port)")
-    ap.add_argument("--fmi", type=int, default=2, choices=[2, 3])
-    ap.add_argument("--repeat", type=int, default=3, help="runs of each kind (the best is reported: least disturbed by other load)")
+    ap.add_argument("--fmi", type=int, nargs="+", default=[2, 3], choices=[2, 3])
+    ap.add_argument("--repeat", type=int, default=3, help="runs of each kind (the best is reported)")
     args = ap.parse_args()
-
-    system = default_system(fmi=args.fmi)
-    system.settings.stop_time = max(system.settings.stop_time, args.duration)
-    port, controller = make_port(system, args.controller)
-    h = system.settings.step_size
-
-    walls: list[float] = []
-    cpus: list[float] = []
-    raws: list[float] = []
-    ctrls: list[float] = []
-    breakdowns: list[dict[str, float]] = []
-    inner = port.exchange if port is not None else None
-    with Master(system) as master, _InstrumentedMaster(system) as inst_master:
-        for _ in range(args.repeat):
-            # uninstrumented run: the master's own time per step (wall and CPU of this process)
-            c0 = time.process_time()
-            r = master.run(port, duration=args.duration)
-            cpus.append(1e6 * (time.process_time() - c0) / r.metadata["steps_done"])
-            walls.append(r.metadata["us_per_step"])
-            steps = r.metadata["steps_done"]
-            # instrumented rerun of the same scenario: every raw FMI call and the law timed
-            ctrl_time, ctrl_calls = [0.0], [0]
-            if port is not None:
-                port.exchange = _Timed(inner, ctrl_time, ctrl_calls)  # bound once per run by the master
-            inst_master.raw_time[0], inst_master.raw_calls[0] = 0.0, 0
-            for v in inst_master.per_function.values():
-                v[0] = 0.0
-            r2 = inst_master.run(port, duration=args.duration)
-            if port is not None:
-                port.exchange = inner
-            assert r2.metadata["steps_done"] == steps
-            raws.append(1e6 * inst_master.raw_time[0] / steps)
-            ctrls.append(1e6 * ctrl_time[0] / max(ctrl_calls[0], 1))
-            breakdowns.append({k: 1e6 * v[0] / steps for k, v in inst_master.per_function.items()})
-        calls_per_step = inst_master.raw_calls[0] / steps
-    best = min(range(args.repeat), key=lambda i: raws[i])
-    breakdown = breakdowns[best]
-    master_us = min(walls)
-    raw_us = min(raws)
-    ctrl_us = min(ctrls)
-    rtf = (h * 1e6) / master_us
-    print(f"system          : {system.name} (7 FMUs, FMI {args.fmi}, {system.settings.algorithm}, Ts = {h * 1e3:g} ms)")
-    print(f"controller      : {controller} (in process)")
-    print(f"steps           : {steps} x {args.repeat} runs ({args.duration:g} s simulated each)")
-    print(f"master          : {master_us:8.2f} us/step wall (best of {args.repeat}; runs: {', '.join(f'{w:.1f}' for w in walls)})")
-    print(f"                  {min(cpus):8.2f} us/step CPU time of this process (best; runs: {', '.join(f'{c:.1f}' for c in cpus)})")
-    print(f"raw FMI calls   : {raw_us:8.2f} us/step ({calls_per_step:.1f} calls/step, timed one by one; runs: {', '.join(f'{x:.1f}' for x in raws)})")
-    for key, us in sorted(breakdown.items(), key=lambda kv: -kv[1]):
-        print(f"    {key:22s}: {us:6.2f} us/step")
-    print(f"controller step : {ctrl_us:8.2f} us/step")
-    print(f"master overhead : {master_us - raw_us - ctrl_us:8.2f} us/step (master - raw calls - controller)")
-    print(f"real-time factor: {rtf:8.1f} x   (target >= 50 x)")
-    print(f"master/raw      : {master_us / raw_us:8.2f}     (target <= 2; with the controller's own time)")
-    print(f"(master-ctrl)/raw: {(master_us - ctrl_us) / raw_us:7.2f}     (the master's own cost vs the raw calls)")
-    print(f"real-time factor without the controller: {(h * 1e6) / (master_us - ctrl_us):.1f} x")
+    h_us = 2000.0
+    for fmi in args.fmi:
+        b = measure(fmi, args.controller, args.duration, args.repeat)
+        runs = b["runs"]
+        print(f"FMI {fmi}: default scenario (7 FMUs, Ts = 2 ms), controller {b['controller_name']} in process, "
+              f"{b['steps']} steps x {args.repeat} runs")
+        print(f"  master (C kernel) : {b['master']:7.2f} us/step, {h_us / b['master']:6.1f}x real time "
+              f"(targets <= 15 us, >= 130x; runs {', '.join(f'{x:.1f}' for x in runs['master'])})")
+        print(f"  python path       : {b['python']:7.2f} us/step ({b['python'] / b['master']:.1f}x the kernel's)")
+        print(f"  controller step   : {b['controller']:7.2f} us/step")
+        print(f"  kernel calls      : {b['kernel']:7.2f} us/step")
+        print(f"  master/(controller+kernel) = {b['master'] / (b['controller'] + b['kernel']):.2f}   (target <= 1.3)")
+        print(f"  raw FMI calls of the python path: {b['raw']:.2f} us/step "
+              f"(python path / raw = {b['python'] / b['raw']:.2f})")
     try:
-        import os
-
-        print(f"load average    : {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores (timings inflate under load)")
+        print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores (timings inflate under load)")
     except OSError:
         pass
 

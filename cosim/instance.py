@@ -37,7 +37,7 @@ from fmpy.logging import addLoggerProxy
 from cosim.errors import FmuFileError
 from cosim.fmi_types import TYPES
 from cosim.fmu_file import CO_SIMULATION, MODEL_EXCHANGE, FmuFile
-from cosim.value_io import Bus64, CallFailed, Item, make_getter, make_setter
+from cosim.value_io import Bus64, CallFailed, Item, OpSpec, make_getter, make_setter
 
 logger = logging.getLogger(__name__)
 
@@ -403,6 +403,8 @@ class FmuInstance:
                                     "fmi2DoStep returned fmi2Discard with fmi2Terminated = fmi2True")
                 return True
 
+            spec = OpSpec("dostep", 2, inst, "fmi2DoStep", fn, comp, step=h, substeps=n_sub,
+                          status_functions=(get_bool, get_real))
             if n_sub == 1:
                 def step2(t: float) -> None:
                     st = fn(comp, t, h, 1)
@@ -411,6 +413,7 @@ class FmuInstance:
                             return
                         raise CallFailed(inst, "fmi2DoStep", st)
 
+                step2.spec = spec  # type: ignore[attr-defined]
                 return step2
 
             def step2n(t: float) -> None:
@@ -422,6 +425,7 @@ class FmuInstance:
                             return
                         raise CallFailed(inst, "fmi2DoStep", st)
 
+            step2n.spec = spec  # type: ignore[attr-defined]
             return step2n
         fn = self.fmu._functions["fmi3DoStep"]
         event = c_bool(False)
@@ -441,6 +445,7 @@ class FmuInstance:
                                  "early return was not allowed)", 3)
             return False
 
+        spec = OpSpec("dostep", 3, inst, "fmi3DoStep", fn, comp, step=h, substeps=n_sub)
         if n_sub == 1:
             def step3(t: float) -> None:
                 st = fn(comp, t, h, True, pe, pt, pr, pl)
@@ -449,6 +454,7 @@ class FmuInstance:
                 if term.value or early.value:
                     stopped(t, h)
 
+            step3.spec = spec  # type: ignore[attr-defined]
             return step3
 
         def step3n(t: float) -> None:
@@ -460,4 +466,5 @@ class FmuInstance:
                 if (term.value or early.value) and stopped(ti, hs):
                     return
 
+        step3n.spec = spec  # type: ignore[attr-defined]
         return step3n

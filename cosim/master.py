@@ -37,6 +37,7 @@ from cosim.errors import CosimError, PortError, StepError
 from cosim.fmu_file import MODEL_EXCHANGE, FmuFile
 from cosim.graph import DependencyGraph
 from cosim.instance import CallFailed, FmuInstance, Termination
+from cosim.kernel import CHUNK, DONE, EXCHANGE, TERMINATED, KernelUnavailable, StepKernel
 from cosim.loops import LoopError, LoopSolver
 from cosim.me_link import MeLink
 from cosim.port import ControllerPort
@@ -73,6 +74,10 @@ class Master:
         Instantiate the FMUs with ``loggingOn`` (default). Needed by FMUs that report their errors
         only with logging on (pythonfmu); False speeds up FMUs that log on every step (e.g.
         OpenModelica's) at the price of losing their messages.
+    kernel : bool or None
+        Run the communication steps in the C step kernel (`cosim.kernel`): True requires it, False
+        runs the Python path (the reference, bit-identical), None (default) uses the kernel when it
+        can be built (a C compiler is there) and the Python path otherwise.
 
     Examples
     --------
@@ -86,8 +91,11 @@ class Master:
         algorithm: str | None = None,
         step_size: float | None = None,
         fmu_logging: bool = True,
+        kernel: bool | None = None,
     ) -> None:
         self.fmu_logging = fmu_logging
+        #: run the steps in the C kernel (True), in Python (False), or the kernel when it can be built
+        self.kernel = kernel
         if isinstance(system, System):
             if algorithm is not None or step_size is not None:
                 system = system.copy()
@@ -320,11 +328,36 @@ class Master:
         report = max(1, n_steps // 200)
         failure: StepError | LoopError | None = None
         other: BaseException | None = None
+        # without a controller the kernel returns every `report` steps: progress, and Ctrl-C is seen
+        kern = self._kernel_for(plan, rec, rec64, exact_slots, n_steps, every, port, meas_slots, measured,
+                                cmd_slots, commands, report)
         wall0 = _time.perf_counter()
         try:
             self._initialize()
             wall0 = _time.perf_counter()
-            while True:
+            if kern is not None:
+                K = kern.K
+                advance = kern.advance
+                while True:
+                    code = advance()
+                    if code == EXCHANGE:
+                        exchange(K.t, measured, commands)
+                        if progress is not None and K.k % report == 0:
+                            progress(K.k, n_steps)
+                        continue
+                    k, t, row = kern.k, kern.t, kern.row
+                    if code == CHUNK:
+                        if progress is not None:
+                            progress(k, n_steps)
+                        continue
+                    if code == DONE:
+                        break
+                    if code == TERMINATED:
+                        kern.record_termination()
+                        row = self._final_point(t0 + k * h, k % every == 0, rec, rec64, bus64, exact_slots, times, row)
+                        break
+                    raise kern.failure()
+            while kern is None:  # the Python path (the reference of the kernel)
                 t = t0 + k * h
                 if k == 1:  # the first communication point evaluates everything
                     full_before, full_after = before, after
@@ -355,17 +388,10 @@ class Master:
                     break
                 if progress is not None and k % report == 0:
                     progress(k, n_steps)
-        except CallFailed as exc:
-            inst = self.instances[exc.instance]
-            inst.failed_status = max(inst.failed_status, exc.status)
-            failure = StepError(exc.instance, exc.function, exc.status, t, k, list(inst.log))
-            logger.error("%s", failure)
-        except LoopError as exc:
-            exc.step = k
-            failure = exc
-            logger.error("%s", failure)
-        except BaseException as exc:  # controller error, Ctrl-C ...: keep what was recorded
-            other = exc
+        except BaseException as exc:
+            if kern is not None:
+                k, t, row = kern.k, kern.t, kern.row
+            failure, other = self._failure(exc, t, k)
         wall = _time.perf_counter() - wall0
         if progress is not None and failure is None and other is None:
             progress(k, n_steps)
@@ -393,6 +419,46 @@ class Master:
             failure.saved_to = str(out_dir) if out_dir is not None else None
             raise failure
         return result
+
+    def _failure(self, exc: BaseException, t: float, k: int) -> tuple[StepError | LoopError | None,
+                                                                      BaseException | None]:
+        """(failure, other): an FMU or loop failure becomes a StepError / LoopError; anything else
+        (a controller error, Ctrl-C ...) is re-raised after the results are saved."""
+        if isinstance(exc, CallFailed):
+            inst = self.instances[exc.instance]
+            inst.failed_status = max(inst.failed_status, exc.status)
+            failure = StepError(exc.instance, exc.function, exc.status, t, k, list(inst.log))
+            logger.error("%s", failure)
+            return failure, None
+        if isinstance(exc, LoopError):
+            exc.step = k
+            logger.error("%s", exc)
+            return exc, None
+        return None, exc
+
+    def _kernel_for(self, plan: Schedule, rec: np.ndarray, rec64: np.ndarray, exact_slots: np.ndarray,
+                    n_steps: int, every: int, port: ControllerPort | None, meas_slots: np.ndarray,
+                    measured: np.ndarray, cmd_slots: np.ndarray, commands: np.ndarray,
+                    report: int) -> StepKernel | None:
+        """The C kernel for this run, or None for the Python path (``kernel=False``, or no kernel
+        could be built with ``kernel=None``)."""
+        if self.kernel is False:
+            return None
+        try:
+            bus64 = np.frombuffer(self.layout.bus64.signed, dtype=np.int64) if self.layout.bus64 else None
+            ports = None
+            if port is not None:
+                ports = (meas_slots.astype(np.int64), measured, cmd_slots.astype(np.int64), commands)
+            return StepKernel(plan, self.bus, bus64, self.termination, self.settings.start_time,
+                              self.settings.step_size, n_steps, every, rec, rec64,
+                              self._record_slots.astype(np.int64), exact_slots.astype(np.int64), ports,
+                              max_steps=report)
+        except KernelUnavailable as exc:
+            if self.kernel is True:
+                raise
+            logger.warning("the C step kernel is not available (%s); running the Python path", exc)
+            self.kernel = False
+            return None
 
     def _final_point(self, t: float, on_grid: bool, rec: np.ndarray, rec64: np.ndarray, bus64: Any,
                      exact_slots: np.ndarray, times: np.ndarray, row: int) -> int:

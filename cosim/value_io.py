@@ -15,6 +15,8 @@ from __future__ import annotations
 import ctypes
 from collections.abc import Callable, Sequence
 from ctypes import c_double, c_uint
+from dataclasses import dataclass, field
+from typing import Any
 
 from cosim.fmi_types import TYPES, exact_in_float64
 
@@ -30,6 +32,55 @@ class CallFailed(Exception):
         self.instance = instance
         self.function = function
         self.status = status
+
+
+@dataclass
+class OpSpec:
+    """What a hot-path closure does, for the C step kernel (`cosim.kernel`) to do the same.
+
+    Attributes
+    ----------
+    kind : str
+        ``"set"``, ``"get"`` or ``"dostep"``.
+    fmi : int
+    vtype : str
+        Variable type (set/get).
+    fn : ctypes function
+        The raw FMI function the closure calls.
+    comp : object
+        The component handle.
+    vrs, buf : ctypes arrays
+        Value references and the value buffer (a Float64 get: the bus itself).
+    n_values : int
+    slots : list of int
+        Bus slot of every value.
+    wide : bool
+        The values live exactly in the 64-bit bus.
+    in_place : bool
+        A Float64 get straight into the bus.
+    instance, function : str
+        For error messages.
+    step, substeps, status_functions
+        dostep: the communication step, doSteps per step, (fmi2GetBooleanStatus, fmi2GetRealStatus).
+    """
+
+    kind: str
+    fmi: int
+    instance: str
+    function: str
+    fn: Any
+    comp: Any
+    vtype: str = "Float64"
+    vrs: Any = None
+    buf: Any = None
+    n_values: int = 0
+    slots: list[int] = field(default_factory=list)
+    wide: bool = False
+    in_place: bool = False
+    step: float = 0.0
+    substeps: int = 1
+    status_functions: tuple[Any, Any] | None = None
+    keep: tuple[Any, ...] = ()
 
 
 class Bus64:
@@ -121,6 +172,7 @@ def make_setter(
             if st > 1:
                 raise CallFailed(instance, function, st)
 
+        set1.spec = OpSpec("set", fmi, instance, function, fn, comp, vtype, vrs, buf, n, slots)  # type: ignore[attr-defined]
         return set1
     else:
         conv = _converter(vtype)
@@ -150,6 +202,8 @@ def make_setter(
         if st > 1:
             raise CallFailed(instance, function, st)
 
+    setn.spec = OpSpec("set", fmi, instance, function, fn, comp, vtype, vrs, buf, n, slots,  # type: ignore[attr-defined]
+                       wide=not exact_in_float64(vtype, fmi))
     return setn
 
 
@@ -185,7 +239,8 @@ def make_getter(
             if st > 1:
                 raise CallFailed(instance, function, st)
 
-        getf.keep = view  # type: ignore[attr-defined]
+        getf.spec = OpSpec("get", fmi, instance, function, fn, comp, vtype, vrs, view, n, slots,  # type: ignore[attr-defined]
+                           in_place=True)
         return getf
     buf = (TYPES[vtype].ctype(fmi) * n)()
     idx = list(enumerate(slots))
@@ -202,6 +257,8 @@ def make_getter(
                 dst[s] = value
                 bus[s] = value
 
+        get64.spec = OpSpec("get", fmi, instance, function, fn, comp, vtype, vrs, buf, n, slots,  # type: ignore[attr-defined]
+                            wide=True)
         return get64
 
     def getn(_t: float = 0.0) -> None:
@@ -211,7 +268,8 @@ def make_getter(
         for i, s in idx:
             bus[s] = buf[i]
 
+    getn.spec = OpSpec("get", fmi, instance, function, fn, comp, vtype, vrs, buf, n, slots)  # type: ignore[attr-defined]
     return getn
 
 
-__all__ = ["Bus64", "CallFailed", "Item", "make_getter", "make_setter"]
+__all__ = ["Bus64", "CallFailed", "Item", "OpSpec", "make_getter", "make_setter"]
