@@ -10,12 +10,25 @@ from python-can's own configuration (``~/can.rc``, ``can.ini``, ``CAN_INTERFACE`
 
 `RemoteBusServer` starts ``python -m can_remote --interface=virtual`` bound to 127.0.0.1 on a free
 port: the inter-process bus of machines without SocketCAN (tests, benchmarks, ``flexlink rig``).
+
+``udp_multicast`` (python-can's interface: one UDP datagram per frame, no server process) is opened as
+`LoopbackUdpMulticastBus`, whatever the configuration: python-can's class with its socket pinned to
+the loopback interface, so no frame and no IGMP report ever leaves this host -- TTL 0
+(``IP_MULTICAST_TTL``: the kernel transmits a TTL-0 multicast datagram on no link), the outgoing
+interface 127.0.0.1 (``IP_MULTICAST_IF``), the group joined on ``lo`` only (``IP_ADD_MEMBERSHIP``
+with 127.0.0.1, never ``INADDR_ANY``, which would join it on the interface of the default route), the
+socket bound to the group address and ``IP_MULTICAST_ALL`` off (no datagram of another group).
+`loopback_check` reads these back (and the kernel's ``/proc/net/igmp``) for tests and benchmarks.
+Only IPv4 groups (224.0.0.0/4) are accepted. Frames are python-can's msgpack datagrams, so any
+python-can ``udp_multicast`` node on this host with the same group and port can join.
 """
 
 from __future__ import annotations
 
+import ipaddress
 import logging
 import socket
+import struct
 import subprocess
 import sys
 import time
@@ -24,6 +37,7 @@ from pathlib import Path
 from typing import Any
 
 import can
+from can.interfaces.udp_multicast.bus import GeneralPurposeUdpMulticastBus, UdpMulticastBus
 
 from hil.errors import BusLost, LinkError
 
@@ -108,9 +122,122 @@ class LinkBus:
         self.close()
 
 
+LOOPBACK = "127.0.0.1"
+DEFAULT_MULTICAST_GROUP = "239.74.163.2"
+"""python-can's default IPv4 group (administratively scoped); give each session its own port."""
+SO_TIMESTAMPNS = 35
+IP_MULTICAST_ALL = getattr(socket, "IP_MULTICAST_ALL", 49)
+
+
+class _LoopbackMulticastSocket(GeneralPurposeUdpMulticastBus):
+    """python-can's multicast socket handler, the socket built for the loopback interface only."""
+
+    def _create_socket(self, address_family: socket.AddressFamily) -> socket.socket:
+        if address_family != socket.AF_INET:
+            raise OSError("the loopback multicast bus is IPv4 only")
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, struct.pack("@I", 0))
+            sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_LOOP, 1)
+            sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF, socket.inet_aton(LOOPBACK))
+            if sys.platform.startswith("linux"):
+                sock.setsockopt(socket.IPPROTO_IP, IP_MULTICAST_ALL, 0)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            if hasattr(socket, "SO_REUSEPORT"):
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+            try:
+                sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+                self.timestamp_nanosecond = True
+            except OSError:
+                self.timestamp_nanosecond = False
+            sock.bind((self.group, self.port))
+            sock.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP,
+                            socket.inet_aton(self.group) + socket.inet_aton(LOOPBACK))
+            return sock
+        except OSError as exc:
+            sock.close()
+            raise can.CanInitializationError(f"cannot open a loopback multicast socket on "
+                                             f"{self.group}:{self.port}: {exc}") from exc
+
+
+class LoopbackUdpMulticastBus(UdpMulticastBus):
+    """python-can's ``udp_multicast`` bus kept on this host (see the module docstring).
+
+    Parameters
+    ----------
+    channel : str
+        IPv4 multicast group (default `DEFAULT_MULTICAST_GROUP`).
+    port : int
+        UDP port (python-can's default 43113; sessions running side by side need their own).
+    fd : bool
+        Carry CAN FD frames (default True, as python-can).
+    hop_limit : int
+        Must be 0 (the TTL is always 0 here; anything else is refused rather than ignored).
+    """
+
+    def __init__(self, channel: str | None = None, port: int = 43113, hop_limit: int = 0,
+                 receive_own_messages: bool = False, fd: bool = True, **kwargs: Any) -> None:
+        group = DEFAULT_MULTICAST_GROUP if channel in (None, "") else str(channel)
+        try:
+            addr = ipaddress.ip_address(group)
+        except ValueError:
+            addr = None
+        if addr is None or addr.version != 4 or not addr.is_multicast:
+            raise LinkError(f"udp_multicast channel {group!r}: give an IPv4 multicast group (224.0.0.0/4), "
+                            f"e.g. {DEFAULT_MULTICAST_GROUP}; flexlink keeps this bus on the loopback interface")
+        if int(hop_limit) != 0:
+            raise LinkError(f"udp_multicast hop_limit={hop_limit}: flexlink keeps this bus on this host (TTL 0); "
+                            "use a real CAN interface between machines")
+        if receive_own_messages:
+            raise LinkError("udp_multicast: receive_own_messages is not supported")
+        from can.interfaces.udp_multicast.utils import is_msgpack_installed
+
+        is_msgpack_installed()
+        can.BusABC.__init__(self, group, **kwargs)
+        self._multicast = _LoopbackMulticastSocket(group, int(port), 0)
+        self._can_protocol = can.CanProtocol.CAN_FD if fd else can.CanProtocol.CAN_20
+        self.channel_info = f"udp_multicast {group}:{int(port)} on the loopback interface (TTL 0)"
+
+
+def loopback_check(bus: Any) -> dict[str, Any]:
+    """How a `LoopbackUdpMulticastBus` (or a `LinkBus` on one) is confined, read back from its socket
+    and the kernel: ``{"multicast_if", "ttl", "loop", "group", "joined_on": [devices]}``."""
+    inner = getattr(bus, "bus", bus)
+    sock = inner._multicast._socket
+    group = inner._multicast.group
+    ttl = struct.unpack("@I", sock.getsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 4))[0] & 0xFF
+    return {
+        "group": group,
+        "multicast_if": socket.inet_ntoa(sock.getsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_IF, 4)),
+        "ttl": ttl,
+        "loop": sock.getsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_LOOP),
+        "bound_to": sock.getsockname(),
+        "joined_on": igmp_devices(group),
+    }
+
+
+def igmp_devices(group: str) -> list[str]:
+    """Network devices on which this host is a member of IPv4 multicast ``group`` (/proc/net/igmp)."""
+    want = f"{struct.unpack('<I', socket.inet_aton(group))[0]:08X}"
+    devices: list[str] = []
+    try:
+        lines = Path("/proc/net/igmp").read_text().splitlines()[1:]
+    except OSError:
+        return devices
+    device = None
+    for line in lines:
+        if not line.startswith("\t") and not line.startswith(" "):
+            parts = line.split()
+            device = parts[1] if len(parts) > 1 else None
+        elif line.split() and line.split()[0] == want and device and device not in devices:
+            devices.append(device)
+    return devices
+
+
 def open_bus(interface: str | None = None, channel: str | None = None, bitrate: int | None = None,
              log: str | Path | None = None, **config: Any) -> LinkBus:
     """Open a bus; options left None come from python-can's configuration (can.rc, environment).
+    ``udp_multicast`` is opened as `LoopbackUdpMulticastBus` (this host only).
 
     Raises
     ------
@@ -125,8 +252,15 @@ def open_bus(interface: str | None = None, channel: str | None = None, bitrate: 
     if bitrate is not None:
         kwargs["bitrate"] = bitrate
     try:
-        bus = can.Bus(**kwargs)
-    except (*BUS_ERRORS, ValueError, ImportError, NotImplementedError) as exc:
+        resolved = can.util.load_config(config=dict(kwargs))
+        if resolved.get("interface") == "udp_multicast":
+            options = {k: v for k, v in resolved.items() if k not in ("interface", "bitrate", "data_bitrate")}
+            bus: can.BusABC = LoopbackUdpMulticastBus(**options)
+        else:
+            bus = can.Bus(**kwargs)
+    except LinkError:
+        raise
+    except (*BUS_ERRORS, ValueError, ImportError, NotImplementedError, TypeError) as exc:
         raise BusLost(
             f"cannot open CAN bus (interface={interface!r}, channel={channel!r}): {type(exc).__name__}: "
             f"{exc}; give --interface/--channel or configure python-can (can.rc, CAN_INTERFACE)"
@@ -134,9 +268,9 @@ def open_bus(interface: str | None = None, channel: str | None = None, bitrate: 
     return LinkBus(bus, log=log)
 
 
-def free_port() -> int:
-    """A TCP port free on 127.0.0.1 right now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+def free_port(kind: int = socket.SOCK_STREAM) -> int:
+    """A TCP (or, with ``socket.SOCK_DGRAM``, UDP) port free on 127.0.0.1 right now."""
+    with socket.socket(socket.AF_INET, kind) as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
 

@@ -20,8 +20,16 @@ def _add_bus_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--channel", help="channel (can0, PCAN_USBBUS1, ws://127.0.0.1:PORT/ ...)")
     g.add_argument("--bitrate", type=int, help="bit rate [bit/s]")
     g.add_argument("--log", type=Path, help="record every frame to this .blf or .asc file")
+    g.add_argument("--bus-option", action="append", metavar="K=V",
+                   help="any other python-can bus keyword (repeatable), e.g. port=43114 for udp_multicast, "
+                        "data_bitrate=2000000")
+    g.add_argument("--fd", action="store_true",
+                   help="CAN FD layout: one FLX_StepFD frame per step, answered by FLX_CommandFD (both sides "
+                        "need it; opens the bus with fd=True). Default: the classic CAN layout")
     p.add_argument("--rt-priority", type=int, default=0, metavar="N",
                    help="run under SCHED_RR priority N (1..99) for steadier real-time timing (default: no)")
+    p.add_argument("--cpu", metavar="LIST",
+                   help="pin this process to these CPUs (taskset -c form: 1, 0,1, 0-1; default: no pinning)")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -99,15 +107,38 @@ def _law(args: argparse.Namespace):
     return build_law(args.controller, parse_params(args.param), robot=args.robot, sample_time=args.sample_time)
 
 
+def _bus_options(args: argparse.Namespace) -> dict:
+    """``--bus-option`` keywords, plus ``fd=True`` with ``--fd``."""
+    from hil.errors import ProtocolError
+
+    bad = [o for o in args.bus_option or () if "=" not in o or not o.partition("=")[0].strip()]
+    if bad:
+        raise ProtocolError(f"--bus-option {bad[0]!r}: write it as NAME=VALUE (e.g. --bus-option port=43114)")
+    options = parse_params(args.bus_option)
+    if args.fd:
+        options.setdefault("fd", True)
+    return options
+
+
+def _scheduling(args: argparse.Namespace) -> None:
+    """``--rt-priority`` and ``--cpu`` for this process (a clear error when the host refuses)."""
+    from hil.pacing import set_cpu_affinity, set_realtime_priority
+
+    set_realtime_priority(args.rt_priority)
+    set_cpu_affinity(args.cpu)
+
+
 def controller_command(args: argparse.Namespace) -> int:
     """Handler of ``flexlink controller``."""
     from hil.errors import ProtocolError
 
     law = _law(args)
     if args.link == "can":
-        from hil.pacing import set_realtime_priority
+        _scheduling(args)
+    else:
+        from hil.pacing import set_cpu_affinity
 
-        set_realtime_priority(args.rt_priority)
+        set_cpu_affinity(args.cpu)
     if args.link == "lockstep":
         from hil.lockstep import serve_lockstep
 
@@ -119,9 +150,9 @@ def controller_command(args: argparse.Namespace) -> int:
     from hil.bus import open_bus
     from hil.can_controller import run_can_controller
 
-    with open_bus(args.interface, args.channel, args.bitrate, log=args.log) as bus:
+    with open_bus(args.interface, args.channel, args.bitrate, log=args.log, **_bus_options(args)) as bus:
         report = run_can_controller(law, bus, sensor_timeout=args.sensor_timeout,
-                                    start_timeout=args.start_timeout)
+                                    start_timeout=args.start_timeout, layout="fd" if args.fd else "classic")
     print(json.dumps(report.as_dict(), indent=2))
     return 0 if report.ok else 1
 
@@ -130,11 +161,12 @@ def rig_command(args: argparse.Namespace) -> int:
     """Handler of ``flexlink rig``."""
     from hil.bus import open_bus
     from hil.errors import ProtocolError
-    from hil.pacing import set_realtime_priority
+    from hil.pacing import set_cpu_affinity, set_realtime_priority
     from hil.rig import load_rig_system, run_rig
 
     system = load_rig_system(args.system)
     set_realtime_priority(args.rt_priority)
+    options = _bus_options(args)  # a bad --bus-option before anything starts
     server = None
     interface, channel = args.interface, args.channel
     if args.start_remote_server is not None:
@@ -147,10 +179,12 @@ def rig_command(args: argparse.Namespace) -> int:
         print(f"python-can-remote bus on {server.url}: start the controller with --interface remote "
               f"--channel {server.url}", file=sys.stderr, flush=True)
     try:
-        with open_bus(interface, channel, args.bitrate, log=args.log) as bus:
+        set_cpu_affinity(args.cpu)  # after the server started: it is not pinned with the rig
+        with open_bus(interface, channel, args.bitrate, log=args.log, **options) as bus:
             result, report = run_rig(system, bus, mode=args.mode, duration=args.duration,
                                      command_timeout=args.command_timeout,
-                                     wait_controller=args.wait_controller, out_dir=args.out)
+                                     wait_controller=args.wait_controller, out_dir=args.out,
+                                     layout="fd" if args.fd else "classic")
     finally:
         if server is not None:
             server.stop()

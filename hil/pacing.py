@@ -1,4 +1,5 @@
-"""Wall-clock pacing of a real-time loop: sleep to the deadline, spin the last ~200 us.
+"""Wall-clock pacing of a real-time loop: sleep to the deadline, spin the last ~200 us; the
+process's real-time policy (`set_realtime_priority`) and CPU affinity (`set_cpu_affinity`).
 
 ``time.sleep`` on this kind of host wakes 0.1 ms late at the median and up to ~1 ms at p99;
 sleeping until ``spin`` before the deadline and busy-waiting the rest puts the median wake-up within
@@ -98,8 +99,80 @@ def set_realtime_priority(priority: int, pid: int = 0) -> None:
 
     from hil.errors import LinkError
 
+    if priority > 99:
+        raise LinkError(f"--rt-priority {priority}: SCHED_RR priorities are 1..99")
     try:
         os.sched_setscheduler(pid, os.SCHED_RR, os.sched_param(int(priority)))
     except (PermissionError, OSError, AttributeError) as exc:
         raise LinkError(f"cannot set SCHED_RR priority {priority} on process {pid or os.getpid()}: {exc}; "
                         "run without --rt-priority or grant CAP_SYS_NICE / an rtprio limit") from exc
+
+
+def parse_cpu_list(text: str) -> set[int]:
+    """CPUs of a list in ``taskset -c`` form (``"1"``, ``"0,1"``, ``"0-3,6"``).
+
+    Raises
+    ------
+    hil.errors.LinkError
+        Not a CPU list.
+    """
+    from hil.errors import LinkError
+
+    cpus: set[int] = set()
+    items = [p.strip() for p in str(text).split(",")]
+    try:
+        if not text or not all(items):
+            raise ValueError
+        for item in items:
+            lo, sep, hi = item.partition("-")
+            a, b = int(lo), int(hi) if sep else int(lo)
+            if a < 0 or b < a:
+                raise ValueError
+            cpus.update(range(a, b + 1))
+    except ValueError:
+        raise LinkError(f"--cpu {text!r}: give a CPU list such as 1, 0,1 or 0-1") from None
+    return cpus
+
+
+def set_cpu_affinity(cpus: str | set[int] | list[int] | None, pid: int = 0) -> set[int] | None:
+    """Pin process ``pid`` (0: this one) to ``cpus`` (a `parse_cpu_list` string or a set; None:
+    leave it alone); returns the CPUs set.
+
+    Every CPU must be one this process may use (``os.sched_getaffinity``): an unknown or forbidden
+    CPU is an error, never silently dropped.
+
+    Raises
+    ------
+    hil.errors.LinkError
+        A bad list, a CPU this host does not offer, or the kernel refused.
+    """
+    if cpus is None:
+        return None
+    import os
+
+    from hil.errors import LinkError
+
+    wanted = parse_cpu_list(cpus) if isinstance(cpus, str) else {int(c) for c in cpus}
+    text = cpus if isinstance(cpus, str) else ",".join(map(str, sorted(wanted)))
+    if not hasattr(os, "sched_setaffinity"):
+        raise LinkError("--cpu: this platform has no CPU affinity (os.sched_setaffinity)")
+    allowed = os.sched_getaffinity(0)
+    missing = sorted(wanted - allowed)
+    if missing:
+        raise LinkError(f"--cpu {text}: CPU {', '.join(map(str, missing))} not available to this process "
+                        f"(available: {_cpu_text(allowed)})")
+    try:
+        os.sched_setaffinity(pid, wanted)
+    except OSError as exc:
+        raise LinkError(f"cannot pin process {pid or os.getpid()} to CPU {text}: {exc}") from exc
+    return wanted
+
+
+def _cpu_text(cpus: set[int]) -> str:
+    out: list[str] = []
+    for c in sorted(cpus):
+        if out and out[-1].split("-")[-1] == str(c - 1):
+            out[-1] = f"{out[-1].split('-')[0]}-{c}"
+        else:
+            out.append(str(c))
+    return ",".join(out)

@@ -58,10 +58,11 @@ class Session:
                           "--out", str(self.tmp / out), "--rt-priority", str(RT_PRIORITY), *extra)
 
     def wait_for_step(self, step: int, timeout: float = 60.0) -> None:
-        """Block until a SYNC with Step >= ``step`` is seen on the bus (a third client listens)."""
-        from hil.protocol import SYNC, FrameCodec
+        """Block until the rig reaches step ``step`` (a third client listens; any layout)."""
+        from hil.protocol import FrameCodec, StepAssembler
 
-        codec = FrameCodec()
+        codec = FrameCodec(node="Controller")  # the rig's frames
+        steps = StepAssembler()
         deadline = time.monotonic() + timeout
         with self.server.open() as bus:
             while time.monotonic() < deadline:
@@ -72,10 +73,15 @@ class Session:
                 if msg is None:
                     continue
                 try:
-                    frame = codec.decode(msg)
-                except Exception:  # noqa: BLE001 - other counters interleave: only SYNC matters
+                    frame = codec.decode_fast(msg, 0.0)
+                except Exception:  # noqa: BLE001 - only the steps matter here
                     continue
-                if frame is not None and frame.name == SYNC and frame.values["Step"] >= step:
+                if frame is None:
+                    continue
+                if frame.role == "timebase" and frame.get("Step") >= step:
+                    return
+                k = steps.feed(frame)
+                if k is not None and k >= step:
                     return
         raise AssertionError(f"no SYNC step {step} within {timeout} s")
 

@@ -176,3 +176,110 @@ def test_rig_starts_its_own_remote_server(tmp_path) -> None:
     assert rig_status == 0 and ctrl_status == 0, rig_err
     assert f"ws://127.0.0.1:{port}/" in rig_err
     assert rig_report["steps"] == 201 and ctrl_report["steps"] == 201
+
+
+# -- protocol version 2: the one-frame layouts, the FD layout, the udp_multicast transport -----------
+def _quantized(system: str, law: str, duration: float):
+    with Master(builtin_system(system)) as m:
+        return m.run(QuantizingLawPort(make_law(law)), duration=duration)
+
+
+def _frames_sent_by_rig(log) -> dict[str, int]:
+    """Frames of a rig's log that the rig sent, by message name."""
+    import can
+
+    from hil.protocol import FrameCodec
+
+    names = {m.frame_id: m.name for m in FrameCodec().db.messages}
+    out: dict[str, int] = {}
+    for msg in can.LogReader(str(log)):
+        if not msg.is_rx and msg.arbitration_id in names:
+            out[names[msg.arbitration_id]] = out.get(names[msg.arbitration_id], 0) + 1
+    return out
+
+
+@pytest.mark.parametrize("system,law,fd,frames", [
+    ("flexlink1dof", "dalpha", False, {"FLX_Sensors1"}),   # classic, 1-DOF: one rig frame per step
+    ("flexlink2dof", "foc", True, {"FLX_StepFD"}),          # CAN FD: one rig frame per step
+    ("flexlink1dof", "dalpha", True, {"FLX_StepFD"}),
+])
+def test_one_frame_layouts_lockstep_match_in_process(session, system, law, fd, frames) -> None:
+    """Two real processes over python-can-remote, lock-step: the applied commands are exactly the
+    in-process run with the CAN scaling, and the rig sends one frame per step."""
+    duration = 0.5
+    extra = ["--fd"] if fd else []
+    ctrl = session.controller(law, *extra)
+    log = session.tmp / "rig.blf"
+    rig = session.rig("lockstep", duration, "rig", system, "--log", str(log), *extra)
+    rig_status, rig_report, rig_err = finish(rig)
+    ctrl_status, ctrl_report, ctrl_err = finish(ctrl)
+    assert rig_status == 0, rig_err
+    assert ctrl_status == 0, ctrl_err
+    n = int(round(duration / builtin_system(system).settings.step_size)) + 1
+    assert rig_report["ok"] and ctrl_report["steps"] == n
+    assert rig_report["layout"] == ctrl_report["layout"] == ("fd" if fd else "classic")
+    assert rig_report["frames_per_step"] == 2
+    assert rig_report["rejected_total"] == 0 and ctrl_report["rejected_total"] == 0
+    over_can = load_run(session.tmp / "rig")
+    quantized = _quantized(system, law, duration)
+    assert over_can.columns == quantized.columns
+    assert np.array_equal(over_can.data, quantized.data)
+    sent = _frames_sent_by_rig(log)
+    step_frames = {k: v for k, v in sent.items() if k not in ("FLX_RigHeartbeat", "FLX_Sync")}
+    assert set(step_frames) == frames and all(v == n for v in step_frames.values()), sent
+    # the classic timebase: before step 0 and then at most every 100 ms; none with FD
+    assert ("FLX_Sync" in sent) is (not fd)
+
+
+def test_layout_mismatch_between_processes_is_refused(session) -> None:
+    """A classic rig and an FD controller: neither runs a step; both say why and exit non-zero."""
+    ctrl = session.controller("dalpha", "--fd")
+    rig = session.rig("lockstep", 0.5, "rig", "flexlink1dof")
+    rig_status, _, rig_err = finish(rig)
+    ctrl_status, ctrl_report, _ = finish(ctrl)
+    assert rig_status == 1 and "layout" in rig_err and "--fd on both" in rig_err
+    assert "Traceback" not in rig_err
+    # whichever side saw the other's heartbeat first: its own PROTOCOL_MISMATCH or the peer's fault
+    assert ctrl_status == 1 and ctrl_report["steps"] == 0
+    assert "PROTOCOL_MISMATCH" in ctrl_report["code"] + ctrl_report["reason"], ctrl_report
+
+
+@pytest.mark.parametrize("fd", [False, True], ids=["classic", "fd"])
+def test_udp_multicast_loopback_lockstep(tmp_path, fd) -> None:
+    """python-can's udp_multicast between two processes, kept on the loopback interface: the same
+    bit-for-bit run (both layouts: it carries FD frames), and the group is joined on ``lo`` only
+    while the session runs."""
+    import socket
+    import subprocess
+
+    from hil_session import FLEXLINK
+    from hil.bus import DEFAULT_MULTICAST_GROUP, free_port, igmp_devices
+    from hil.lockstep import child_env
+
+    port = free_port(socket.SOCK_DGRAM)
+    bus = ["--interface", "udp_multicast", "--channel", DEFAULT_MULTICAST_GROUP, "--bus-option", f"port={port}",
+           *(["--fd"] if fd else [])]
+    procs = [subprocess.Popen([*FLEXLINK, "controller", "--link", "can", "--controller", "dalpha", *bus],
+                              env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)]
+    procs.append(subprocess.Popen([*FLEXLINK, "rig", "--system", "flexlink1dof", "--mode", "lockstep", "--duration",
+                                   "0.5", "--out", str(tmp_path / "rig"), *bus],
+                                  env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+    joined: set[str] = set()
+    try:
+        deadline = time.monotonic() + 60
+        while procs[1].poll() is None and time.monotonic() < deadline:
+            joined.update(igmp_devices(DEFAULT_MULTICAST_GROUP))
+            time.sleep(0.05)
+        rig_status, rig_report, rig_err = finish(procs[1])
+        ctrl_status, ctrl_report, ctrl_err = finish(procs[0])
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.communicate()
+    assert rig_status == 0, rig_err
+    assert ctrl_status == 0, ctrl_err
+    assert joined == {"lo"}
+    assert "on the loopback interface (TTL 0)" in rig_report["bus"] and ctrl_report["bus"] == rig_report["bus"]
+    assert rig_report["layout"] == ctrl_report["layout"] == ("fd" if fd else "classic")
+    assert np.array_equal(load_run(tmp_path / "rig").data, _quantized("flexlink1dof", "dalpha", 0.5).data)

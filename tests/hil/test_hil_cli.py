@@ -56,3 +56,74 @@ def test_open_bus_honours_python_can_environment(monkeypatch) -> None:
         msg = b.recv(1.0)
     assert msg is not None and msg.arbitration_id == 0x100
     assert "flexlink-env-test" in a.description
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["controller", "--link", "can", "--controller", "foc", "--interface", "virtual", "--channel", "x",
+      "--cpu", "7"], "CPU 7 not available to this process"),
+    (["controller", "--link", "can", "--controller", "foc", "--interface", "virtual", "--channel", "x",
+      "--cpu", "zero"], "give a CPU list"),
+    (["rig", "--system", "flexlink1dof", "--interface", "virtual", "--channel", "x", "--cpu", "1-0"],
+     "give a CPU list"),
+    (["rig", "--system", "flexlink1dof", "--interface", "virtual", "--channel", "x", "--cpu", "0,64"],
+     "CPU 64 not available"),
+    (["controller", "--link", "can", "--controller", "foc", "--interface", "virtual", "--channel", "x",
+      "--rt-priority", "100"], "priorities are 1..99"),
+    (["rig", "--system", "flexlink1dof", "--interface", "virtual", "--channel", "x", "--bus-option", "port"],
+     "--bus-option 'port'"),
+    (["controller", "--link", "can", "--controller", "foc", "--interface", "udp_multicast", "--channel",
+      "192.0.2.7"], "IPv4 multicast group"),
+    (["controller", "--link", "can", "--controller", "foc", "--interface", "udp_multicast", "--bus-option",
+      "hop_limit=1"], "TTL 0"),
+])
+def test_scheduling_and_bus_errors_are_one_line(argv, message, caplog) -> None:
+    with caplog.at_level(logging.ERROR):
+        status = main(argv)
+    assert status == 1
+    assert any(message in r.getMessage() for r in caplog.records), caplog.text
+
+
+def test_cpu_pinning_applies(capsys) -> None:
+    """``--cpu`` pins the process (here the test process itself, through the controller command)."""
+    import os
+
+    before = os.sched_getaffinity(0)
+    cpu = min(before)
+    try:
+        status = main(["controller", "--link", "can", "--controller", "pd65", "--interface", "virtual",
+                       "--channel", "flexlink-test-cpu", "--start-timeout", "0.2", "--cpu", str(cpu)])
+        assert os.sched_getaffinity(0) == {cpu}
+    finally:
+        os.sched_setaffinity(0, before)
+    assert status == 1  # no rig: the start timeout, after pinning
+    assert "no SYNC from the rig" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("command", ["controller", "rig"])
+def test_refused_rt_priority_is_one_clear_line(command) -> None:
+    """The kernel refuses SCHED_RR (no CAP_SYS_NICE, RLIMIT_RTPRIO 0): one line, exit 1, no traceback.
+    As root the capability is dropped with setpriv for the child."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+
+    from hil.lockstep import child_env
+
+    args = {"controller": ["controller", "--link", "can", "--controller", "foc"],
+            "rig": ["rig", "--system", "flexlink1dof"]}[command]
+    cmd = [sys.executable, "-m", "flexlink.cli", *args, "--interface", "virtual", "--channel", "x",
+           "--rt-priority", "5"]
+    if os.geteuid() == 0:
+        if shutil.which("setpriv") is None:
+            pytest.skip("root without setpriv: cannot make the kernel refuse SCHED_RR")
+        cmd = ["setpriv", "--inh-caps=-sys_nice", "--bounding-set=-sys_nice", *cmd]
+    env = child_env()
+    p = subprocess.run(["prlimit", "--rtprio=0", *cmd] if shutil.which("prlimit") else cmd, env=env,
+                       capture_output=True, text=True, timeout=60)
+    if p.stderr.startswith(("setpriv:", "prlimit:")):
+        pytest.skip(f"cannot drop the capability here: {p.stderr.strip()}")
+    assert p.returncode == 1, (p.stdout, p.stderr)
+    assert "cannot set SCHED_RR priority 5" in p.stderr and "Operation not permitted" in p.stderr
+    assert "Traceback" not in p.stderr
+    assert len([line for line in p.stderr.splitlines() if line.strip()]) == 1, p.stderr

@@ -30,7 +30,7 @@ def test_injected_bad_frames_are_rejected_and_counted(session, server) -> None:
                 copy = msg
         bus.send(can.Message(arbitration_id=copy.arbitration_id, data=bytes(copy.data), is_extended_id=False))
         # torques with a flipped bit: bad CRC
-        bad = bytearray(FrameCodec().encode("FLX_Torques", {"Gamma1": 0.4, "Gamma2": -0.4}).data)
+        bad = bytearray(FrameCodec().encode("FLX_Torques", {"Step": 51, "Gamma1": 0.4, "Gamma2": -0.4}).data)
         bad[3] ^= 0x10
         bus.send(can.Message(arbitration_id=0x111, data=bad, is_extended_id=False))
         # a 5-byte SYNC: wrong length

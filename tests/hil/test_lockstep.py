@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import time
@@ -38,6 +39,7 @@ def test_lockstep_bit_identical_to_in_process(sock: Path, system: str, law: str,
     with Master(builtin_system(system)) as m:
         ref = m.run(LawPort(make_law(law, **params)), duration=duration)
         with LockstepPort(sock, controller=law, params=params) as port:
+            assert port.transport == "shm"
             got = m.run(port, duration=duration)
             again = m.run(port, duration=duration)  # reset over the link: a rerun is identical too
     assert got.columns == ref.columns
@@ -46,24 +48,42 @@ def test_lockstep_bit_identical_to_in_process(sock: Path, system: str, law: str,
     assert np.any(ref["port." + ("q1" if system == "flexlink2dof" else "q")] != 0.0)
 
 
-def test_killed_controller_detected_within_timeout(sock: Path) -> None:
+def _memfd_mappings() -> int:
+    """Mappings of this process onto a lock-step memfd segment."""
+    return Path("/proc/self/maps").read_text().count("memfd:flexlink-lockstep")
+
+
+def test_killed_controller_detected_within_timeout(sock: Path, tmp_path: Path) -> None:
+    """SIGKILL mid-run: PeerLost within the port's timeout, the partial run saved, nothing left in
+    /dev/shm (the segment is an anonymous memfd, mapped here as such until the port closes)."""
+    shm_before = set(os.listdir("/dev/shm"))
+    maps_before = _memfd_mappings()
+    out = tmp_path / "run"
     with Master(builtin_system("flexlink2dof")) as m:
         port = LockstepPort(sock, controller="pd65", timeout=2.0)
-        calls = {"n": 0}
+        assert port.transport == "shm"
+        assert _memfd_mappings() == maps_before + 1
+        calls = {"n": 0, "killed": 0.0}
         exchange = port.exchange
 
         def killing_exchange(t, measured, out):
             calls["n"] += 1
             if calls["n"] == 50:
                 os.kill(port.process.pid, signal.SIGKILL)
+                calls["killed"] = time.monotonic()
             exchange(t, measured, out)
 
         port.exchange = killing_exchange  # type: ignore[method-assign]
-        t0 = time.monotonic()
         with pytest.raises(PeerLost, match=r"controller process .*exited with status -9"):
-            m.run(port, duration=1.0)
-        assert time.monotonic() - t0 < 2.0 + 5.0
+            m.run(port, duration=1.0, out_dir=out)
+        assert time.monotonic() - calls["killed"] < 2.0 + 1.0
         port.close()
+    assert _memfd_mappings() == maps_before
+    saved = np.load(out / "results.npz")
+    assert 0 < len(saved["time"]) < 500 and saved["time"][-1] < 0.2
+    assert not json.loads((out / "run.json").read_text())["complete"]
+    new = set(os.listdir("/dev/shm")) - shm_before
+    assert not [e for e in new if "flexlink" in e or "flx" in e], new
 
 
 def test_hung_controller_times_out(sock: Path) -> None:

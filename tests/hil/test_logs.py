@@ -61,6 +61,20 @@ def test_logs_replay_and_torque_playback(session, tmp_path) -> None:
     assert np.allclose(run["sg1.gamma"], v, rtol=0, atol=1e-12)
 
 
+def test_fd_session_logged_and_replayed(session, tmp_path) -> None:
+    """The CAN FD layout in BLF and ASC logs: the same replay (full step numbers in the frames)."""
+    ctrl_log, rig_log = tmp_path / "ctrl.asc", tmp_path / "rig.blf"
+    ctrl = session.controller("dalpha", "--fd", "--log", str(ctrl_log))
+    rig = session.rig("lockstep", 0.3, "rig", "flexlink1dof", "--fd", "--log", str(rig_log))
+    assert finish(rig)[0] == 0
+    assert finish(ctrl)[0] == 0
+    for log in (ctrl_log, rig_log):
+        report = replay_log(log, make_law("dalpha"))
+        assert report["layout"] == "fd" and report["steps"] == 301 and report["compared"] == 301, report
+        assert report["worse_than_half_lsb"] == 0 and report["rejected"] == 0
+    assert torques_to_csv(rig_log, tmp_path / "sg.csv", channel=1) == 301
+
+
 def test_replay_errors_are_ours(tmp_path) -> None:
     from hil.errors import LinkError
 

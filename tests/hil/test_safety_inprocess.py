@@ -50,9 +50,9 @@ def test_controller_refuses_another_sample_time() -> None:
     with ctrl_bus, rig_bus:
         box, t = _run_controller(ctrl_bus, make_law("pd65"))  # Ts = 2 ms
         tx = FrameCodec()
-        rig_bus.send(tx.encode(ANGLES, {"Theta1": 0.0, "Theta2": 0.0}))
-        rig_bus.send(tx.encode(TORQUES, {"Gamma1": 0.0, "Gamma2": 0.0}))
         rig_bus.send(tx.encode(SYNC, {"Mode": 0, "Step": 0, "Period": 1000}))
+        rig_bus.send(tx.encode(ANGLES, {"Step": 0, "Theta1": 0.0, "Theta2": 0.0}))
+        rig_bus.send(tx.encode(TORQUES, {"Step": 0, "Gamma1": 0.0, "Gamma2": 0.0}))
         t.join(10)
         report = box["report"]
         assert not report.ok and report.code == "SAMPLE_TIME_MISMATCH"
@@ -64,32 +64,33 @@ def test_controller_stops_on_never_received_sensor_frames() -> None:
     with ctrl_bus, rig_bus:
         box, t = _run_controller(ctrl_bus, make_law("pd65"))
         tx = FrameCodec()
-        rig_bus.send(tx.encode(ANGLES, {"Theta1": 0.0, "Theta2": 0.0}))
         rig_bus.send(tx.encode(SYNC, {"Mode": 0, "Step": 0, "Period": 2000}))
+        rig_bus.send(tx.encode(TORQUES, {"Step": 0, "Gamma1": 0.0, "Gamma2": 0.0}))  # the SYNC, no angles before
         t.join(10)
         report = box["report"]
         assert not report.ok and report.code == "SENSOR_TIMEOUT" and report.steps == 0
-        assert "FLX_Torques at SYNC 0: never received" in report.reason
+        assert "FLX_Angles at SYNC 0: never received" in report.reason
 
 
 def test_controller_stops_on_stale_sensor_frames() -> None:
-    """SYNCs keep coming every 0.4 s but the sensor frames stop: held while younger than the
-    1 s timeout, then 0 V and the reason."""
+    """SYNCs (the torque frames) keep coming every 0.4 s but the angle frames stop: held while
+    younger than the 1 s timeout, then 0 V and the reason."""
     import time
 
     ctrl_bus, rig_bus = _pair()
     with ctrl_bus, rig_bus:
         box, t = _run_controller(ctrl_bus, make_law("pd65"), sensor_timeout=1.0)
         tx = FrameCodec()
-        rig_bus.send(tx.encode(ANGLES, {"Theta1": 0.0, "Theta2": 0.0}))
-        rig_bus.send(tx.encode(TORQUES, {"Gamma1": 0.0, "Gamma2": 0.0}))
+        rig_bus.send(tx.encode(SYNC, {"Mode": 0, "Step": 0, "Period": 2000}))
+        rig_bus.send(tx.encode(ANGLES, {"Step": 0, "Theta1": 0.0, "Theta2": 0.0}))
         for step in range(5):
-            rig_bus.send(tx.encode(SYNC, {"Mode": 0, "Step": step, "Period": 2000}))
+            rig_bus.send(tx.encode(TORQUES, {"Step": step, "Gamma1": 0.0, "Gamma2": 0.0}))
             if not t.is_alive():
                 break
             time.sleep(0.4)
         t.join(10)
         report = box["report"]
         assert not report.ok and report.code == "SENSOR_TIMEOUT"
-        assert "s old (timeout 1.0 s)" in report.reason
+        assert "FLX_Angles at SYNC 3" in report.reason and "s old (timeout 1.0 s)" in report.reason
         assert report.steps == 3  # steps 0, 1 (0.4 s old), 2 (0.8 s old); step 3: 1.2 s old
+        assert report.extra["stale_sensor_sets"] == 2  # steps 1 and 2 used the angles of step 0
