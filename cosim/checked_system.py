@@ -19,7 +19,7 @@ from typing import Any
 from cosim.errors import SystemDefinitionError
 from cosim.fmi_types import SIGNAL_TYPES, TYPES
 from cosim.fmu_file import CO_SIMULATION, INTERFACES, MODEL_EXCHANGE, FmuFile, VariableInfo
-from cosim.model_exchange import MeSolverSettings
+from cosim.me_settings import MeSolverSettings
 from cosim.start_values import coerce_start
 from cosim.system import PORT_NAME, MasterSettings, System, split_ref
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
+import functools
 import json
 import logging
 import math
@@ -14,13 +15,15 @@ from typing import Any
 import numpy as np
 
 from cosim.builtin import available_systems, builtin_system
-from cosim.errors import CosimError, StepError
+from cosim.errors import CosimError, NonFiniteOutput, RunTimeout, StepError
 from cosim.fmu_system import single_fmu_system
+from cosim.isolation import run_isolated
+from cosim.port import ControllerPort
 from cosim.loops import LoopError
 from cosim.master import Master
 from cosim.plots import plot_run
-from cosim.recording import RunResult
-from cosim.scenario import DEFAULT_DURATION, default_system, make_port
+from cosim.recording import RunResult, atomic_write
+from cosim.scenario import DEFAULT_DURATION, default_system, law_settings, make_port
 from cosim.system import System
 from cosim.system_toml import load_system
 
@@ -36,17 +39,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "Run a co-simulation into a fresh run folder (results.npz, run.json, summary.json, "
             "plot.png). Without SYSTEM: the built-in 2-DOF robot with the paper 1 Fig. 9 "
             "disturbance on the azimuth strain gauge and the best controller available. SYSTEM is "
-            "a system TOML file (docs/systems.md), a built-in name "
+            "a system TOML file (docs/systems.md), an SSP file (.ssp / .ssd), a built-in name "
             f"({', '.join(available_systems())}) or one .fmu file (run open-loop, every output recorded)."
         ),
     )
-    p.add_argument("system", nargs="?", help="system TOML file, built-in system name or .fmu file")
+    p.add_argument("system", nargs="?", help="system TOML file, .ssp/.ssd file, built-in system name or .fmu file")
     p.add_argument("--out", type=Path, help="run folder (default: runs/<timestamp>-<name>/)")
     p.add_argument("--duration", type=float, help="run length [s] (default: the system's stop_time)")
     p.add_argument("--controller", help="control law name (controller registry, e.g. foc, pd65, dalpha) or 'pd-test'")
+    p.add_argument("--param", action="append", metavar="KEY=VALUE", default=[],
+                   help="a setting of the control law (make_law keyword; repeatable), e.g. --param dead_zone=auto "
+                        "--param realisation_band=[0.1,3000]; over the system's [controller] params")
     p.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"], help="override the master algorithm")
     p.add_argument("--fmi", type=int, choices=[2, 3], help="FMI version of the built-in FMUs")
     p.add_argument("--no-plot", action="store_true", help="do not draw plot.png")
+    p.add_argument("--isolate", action="store_true",
+                   help="host the FMUs (and the controller) in a child process: a crashing FMU becomes an error "
+                        "naming it, with the results up to the crash saved; --timeout then also stops an FMU "
+                        "stuck inside a call")
+    p.add_argument("--timeout", type=float, metavar="S",
+                   help="stop the run after S seconds of wall-clock time, results so far saved (checked between "
+                        "steps; with --isolate also an FMU stuck inside a call)")
     fmu = p.add_argument_group("when SYSTEM is a .fmu file")
     fmu.add_argument("--interface", choices=["co-simulation", "model-exchange"],
                      help="interface to run (default: co-simulation when the FMU has both)")
@@ -60,17 +73,33 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _fresh_folder(base: Path | None, name: str) -> Path:
+    """A new, empty, writable run folder (created here, so that a bad --out fails before the run)."""
     if base is not None:
+        if base.exists() and not base.is_dir():
+            raise CosimError(f"--out {base} is a file; give a folder for the run's results")
         if base.exists() and any(base.iterdir()):
             raise CosimError(f"run folder {base} exists and is not empty; choose a fresh --out")
-        return base
-    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    folder = Path("runs") / f"{stamp}-{name}"
-    i = 1
-    while folder.exists():
-        i += 1
-        folder = Path("runs") / f"{stamp}-{name}-{i}"
+        folder = base
+    else:
+        stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+        folder = Path("runs") / f"{stamp}-{name}"
+        i = 1
+        while folder.exists():
+            i += 1
+            folder = Path("runs") / f"{stamp}-{name}-{i}"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = folder / ".write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise CosimError(f"cannot write the run folder {folder}: {exc.strerror or exc}; choose another --out") from exc
     return folder
+
+
+def _duration(value: float | None) -> None:
+    if value is not None and not (math.isfinite(value) and value > 0.0):
+        raise CosimError(f"--duration {value} must be a finite number of seconds > 0")
 
 
 def _load(args: argparse.Namespace) -> tuple[System, str]:
@@ -90,6 +119,12 @@ def _load(args: argparse.Namespace) -> tuple[System, str]:
     if given:
         raise CosimError(f"{', '.join(given)} appl{'ies' if len(given) == 1 else 'y'} when SYSTEM is a .fmu "
                          "file; in a system file set these per FMU (docs/systems.md)")
+    if path.suffix in (".ssp", ".ssd"):
+        from cosim.ssp import load_ssp  # noqa: PLC0415
+
+        if args.fmi is not None:
+            raise CosimError("--fmi applies to built-in systems only")
+        return load_ssp(path), f"SSP {path}"
     if path.suffix == ".toml" or path.exists():
         system = load_system(path, check=False)
         if args.fmi is not None:
@@ -146,6 +181,44 @@ def summarize(result: RunResult, folder: Path) -> dict[str, Any]:
         if c in result.columns and len(t) and t[-1] > 4.0:
             i4 = int(np.searchsorted(t, 4.0))
             metrics[f"{c}.drift_after_4s"] = float(result[c][-1] - result[c][i4])
+
+    # Tip error against the law's reference (a registry law on the 2-DOF robot follows the registry's
+    # default trajectory): the largest |phi - phi*| while a strain-gauge ramp drifts (paper 1 Fig. 9:
+    # 4 s .. 10 s; the ramp is read from the gauges' start values) and the residual vibration over
+    # the final 2 s (half the peak-to-peak of the error minus its straight-line fit, as
+    # campaigns.metrics does), per axis and the larger of the two.
+    law_name = str(meta.get("controller_name") or "")
+    if law_name.startswith("controller.registry:") and {"plant.phi1", "plant.phi2"} <= set(result.columns) \
+            and len(t) > 10:
+        try:
+            from controller.registry import LAWS_2DOF, default_trajectory  # noqa: PLC0415 (optional layer)
+        except ImportError:
+            LAWS_2DOF = ()
+        if law_name.split(":", 1)[1] in LAWS_2DOF:
+            ref = default_trajectory("2dof").evaluate(t)[:, 0, :]
+            err = np.column_stack([result["plant.phi1"] - ref[:, 0], result["plant.phi2"] - ref[:, 1]])
+            ramps = []
+            for inst in ("sg1", "sg2"):
+                st = (meta.get("fmus", {}).get(inst, {}) or {}).get("start_values", {}) or {}
+                if st.get("ramp_enabled"):
+                    ramps.append((float(st.get("ramp_start", 0.0)),
+                                  float(st.get("ramp_start", 0.0)) + float(st.get("ramp_duration", 0.0))))
+            if ramps:
+                a, b = min(r[0] for r in ramps), max(r[1] for r in ramps)
+                m = (t >= a - 1e-9) & (t <= b + 1e-9)
+                if np.any(m):
+                    per_axis = [float(np.max(np.abs(err[m, i]))) for i in range(2)]
+                    metrics["tip_error_over_ramp_phi1_rad"], metrics["tip_error_over_ramp_phi2_rad"] = per_axis
+                    metrics["tip_error_over_ramp_rad"] = max(per_axis)
+                    metrics["ramp_interval_s"] = [a, b]
+            w = t >= t[-1] - 2.0 - 1e-9
+            vib = []
+            for i in range(2):
+                tt, ee = t[w] - t[w][0], err[w, i]
+                r = ee - np.polyval(np.polyfit(tt, ee, 1), tt)
+                vib.append(float(0.5 * (np.max(r) - np.min(r))))
+            metrics["residual_vibration_phi1_rad"], metrics["residual_vibration_phi2_rad"] = vib
+            metrics["residual_vibration_rad"] = max(vib)
     return {
         "folder": str(folder),
         "system": meta.get("system"),
@@ -166,8 +239,35 @@ def summarize(result: RunResult, folder: Path) -> dict[str, Any]:
     }
 
 
+def _port_of(controller: str | None, params: dict[str, Any], system: System) -> ControllerPort | None:
+    """The controller port of ``system`` (built in the child of an isolated run)."""
+    return make_port(system, controller, params)[0]
+
+
+def _law_params(items: list[str]) -> dict[str, Any]:
+    """``--param KEY=VALUE`` items as law keywords (`controller.params.parse_law_params`)."""
+    if not items:
+        return {}
+    try:
+        from controller.errors import ControllerError  # noqa: PLC0415 (optional layer)
+        from controller.params import parse_law_params  # noqa: PLC0415
+    except ImportError as exc:
+        raise CosimError(f"--param needs the controller package ({exc}); install flexlink-cosim whole") from None
+    try:
+        return parse_law_params(items)
+    except ControllerError as exc:
+        raise CosimError(str(exc)) from None
+
+
+def _pair(metrics: dict[str, Any], key: str) -> str:
+    return f"phi1 {metrics[key + '_phi1_rad']:.3g} rad, phi2 {metrics[key + '_phi2_rad']:.3g} rad"
+
+
 def run_command(args: argparse.Namespace) -> int:
     """Handler of ``flexlink run``."""
+    _duration(args.duration)
+    if args.timeout is not None and not (math.isfinite(args.timeout) and args.timeout > 0):
+        raise CosimError(f"--timeout {args.timeout} must be a finite number of seconds > 0")
     system, what = _load(args)
     if args.algorithm:
         system.settings.algorithm = args.algorithm
@@ -175,21 +275,35 @@ def run_command(args: argparse.Namespace) -> int:
         system.settings.stop_time = system.settings.start_time + args.duration
     elif args.system is None and args.duration is None:
         system.settings.stop_time = DEFAULT_DURATION
+    params = _law_params(args.param)
     checked = system.check()
-    port, controller = make_port(system, args.controller)
+    port, controller = make_port(system, args.controller, params)
     folder = _fresh_folder(args.out, system.name)
     duration = args.duration if args.duration is not None else system.settings.stop_time - system.settings.start_time
     if not args.json:
         print(f"running {what} with {controller} for {duration:g} s into {folder}", file=sys.stderr)
     progress = _Progress(duration, quiet=args.json)
-    failure: StepError | LoopError | None = None
+    failure: StepError | LoopError | RunTimeout | NonFiniteOutput | None = None
+    meta = {"controller_name": controller, "scenario": what,
+            "controller_params": law_settings(system, args.controller, params) if port is not None else {}}
     try:
-        with Master(checked) as master:
-            result = master.run(port, duration=duration, out_dir=folder, progress=progress,
-                                metadata={"controller_name": controller, "scenario": what})
-    except (StepError, LoopError) as exc:
+        if args.isolate:
+            if port is not None:
+                port.close()  # the child builds its own
+                port = None
+            result = run_isolated(system, functools.partial(_port_of, args.controller, params), duration=duration,
+                                  out_dir=folder, timeout=args.timeout, metadata=meta, progress=progress)
+        else:
+            with Master(checked) as master:
+                result = master.run(port, duration=duration, out_dir=folder, progress=progress, metadata=meta,
+                                    timeout=args.timeout)
+    except (StepError, LoopError, RunTimeout, NonFiniteOutput) as exc:
         failure = exc
         result = exc.result
+    except CosimError:
+        if not any(folder.iterdir()):  # refused before anything ran: leave no empty folder behind
+            folder.rmdir()
+        raise
     finally:
         progress.close()
         if port is not None:
@@ -197,7 +311,7 @@ def run_command(args: argparse.Namespace) -> int:
     if not args.no_plot and result is not None and len(result.time):
         plot_run(result, folder / "plot.png")
     summary = summarize(result, folder)
-    (folder / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
+    atomic_write(folder / "summary.json", lambda f: f.write(json.dumps(summary, indent=2, default=str)), binary=False)
     if result is not None and result.termination is not None:
         term = result.termination
         print(f"stopped at t = {term['time']:.6g} s: FMU instance '{term['instance']}' asked to end the "
@@ -206,9 +320,14 @@ def run_command(args: argparse.Namespace) -> int:
         print(json.dumps(summary, indent=2, default=str))
     else:
         timing = summary["timing"]
-        print(f"{'stopped early' if failure else 'done'}: {summary['steps']} steps, "
-              f"{timing['us_per_step']:.1f} us/step, {timing['real_time_factor']:.1f}x real time; "
-              f"results in {folder}")
+        speed = (f", {timing['us_per_step']:.1f} us/step, {timing['real_time_factor']:.1f}x real time"
+                 if timing["us_per_step"] is not None and timing["real_time_factor"] is not None else "")
+        steps = summary["steps"] if summary["steps"] is not None else len(result.time) - 1
+        print(f"{'stopped early' if failure else 'done'}: {steps} steps{speed}; results in {folder}")
+        metrics = summary["metrics"]
+        if "tip_error_over_ramp_rad" in metrics and "residual_vibration_rad" in metrics:
+            print(f"tip error over the ramp {_pair(metrics, 'tip_error_over_ramp')}; residual vibration "
+                  f"(last 2 s) {_pair(metrics, 'residual_vibration')}")
     if failure is not None:
         raise failure
     return 0

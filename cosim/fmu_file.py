@@ -13,6 +13,7 @@ import hashlib
 import logging
 import posixpath
 import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -160,7 +161,7 @@ class FmuFile:
             with zipfile.ZipFile(path) as archive:
                 names = archive.namelist()
                 bad = archive.testzip()
-        except (zipfile.BadZipFile, OSError) as exc:
+        except (zipfile.BadZipFile, OSError, zlib.error, EOFError) as exc:
             raise FmuFileError(
                 f"FMU file {path} is not a valid zip archive ({exc}); rebuild or re-export the FMU"
             ) from exc
@@ -174,6 +175,12 @@ class FmuFile:
                 )
         if "modelDescription.xml" not in names:
             raise FmuFileError(f"FMU file {path} has no modelDescription.xml at its root")
+        version = _declared_version(path)
+        if version is not None and not (version == "2.0" or version.startswith("3.")):
+            raise FmuFileError(
+                f"FMU {path} is FMI {version}; only FMI 2.0 and 3.0 FMUs are supported (re-export it as FMI 2.0 "
+                "or 3.0)"
+            )
         try:
             md = read_model_description(str(path), validate=False)
         except Exception as exc:  # fmpy raises bare Exception / lxml errors
@@ -298,6 +305,17 @@ def _number(text: object, kind: str) -> float | int | None:
     try:
         return float(text) if kind == "float" else int(text)
     except (TypeError, ValueError):
+        return None
+
+
+def _declared_version(path: Path) -> str | None:
+    """The ``fmiVersion`` attribute of modelDescription.xml, read before fmpy parses the rest."""
+    import xml.etree.ElementTree as ET  # noqa: PLC0415
+
+    try:
+        with zipfile.ZipFile(path) as archive:
+            return ET.fromstring(archive.read("modelDescription.xml")).get("fmiVersion")
+    except (ET.ParseError, KeyError, OSError, zipfile.BadZipFile):
         return None
 
 

@@ -31,7 +31,7 @@ from cosim.value_io import CallFailed, OpSpec
 logger = logging.getLogger(__name__)
 
 OP_SET, OP_GET, OP_DOSTEP, OP_CALL = 1, 2, 3, 4
-DONE, EXCHANGE, CHUNK, FAILED, TERMINATED = 0, 1, 2, 3, 4
+DONE, EXCHANGE, CHUNK, FAILED, TERMINATED, NONFINITE = 0, 1, 2, 3, 4, 5
 
 #: ctypes element type -> the kernel's FLX_C_* code
 _CTYPE_CODES = {
@@ -70,7 +70,8 @@ class FlxKernel(Structure):
         ("t0", c_double), ("h", c_double), ("n_steps", c_int64), ("max_steps", c_int64),
         ("k", c_int64), ("phase", c_int64), ("t", c_double),
         ("failed_op", c_int64), ("status", c_int32), ("early_return", c_int32), ("term_op", c_int64),
-        ("term_time", c_double),
+        ("term_time", c_double), ("n_outputs", c_int64), ("nan_check", c_int64), ("nan_slot", c_int64),
+        ("current_op", c_int64),
     ]
 
 
@@ -142,12 +143,19 @@ class StepKernel:
         ``(meas_slots, measured, cmd_slots, commands)`` numpy arrays when a controller is attached.
     max_steps : int
         Steps per call without a port (progress reports, Ctrl-C).
+    nan_outputs : int
+        Check bus slots ``[0, nan_outputs)`` (the FMU outputs) for non-finite values at every
+        communication point (0: no check).
+    status : writable buffer, optional
+        Memory to hold the kernel's state (e.g. shared memory that a watching parent process reads
+        after a crash: `cosim.isolation`); default: private memory.
     """
 
     def __init__(self, plan: Schedule, bus: np.ndarray, bus64: np.ndarray | None, termination: Termination,
                  t0: float, h: float, n_steps: int, every: int, rec: np.ndarray, rec64: np.ndarray,
                  rec_slots: np.ndarray, rec64_slots: np.ndarray,
-                 port: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None, max_steps: int = 0) -> None:
+                 port: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None, max_steps: int = 0,
+                 nan_outputs: int = 0, status: Any = None) -> None:
         self.lib = load_kernel()
         self.termination = termination
         self.error: BaseException | None = None
@@ -163,7 +171,7 @@ class StepKernel:
                 ops.append(self._op(f))
             bounds.append((start, len(ops)))
         self.ops = (FlxOp * max(len(ops), 1))(*ops)
-        K = FlxKernel()
+        K = FlxKernel() if status is None else FlxKernel.from_buffer(status)
         K.bus = bus.ctypes.data
         K.bus64 = bus64.ctypes.data if bus64 is not None else None
         K.ops = ctypes.addressof(self.ops)
@@ -183,6 +191,7 @@ class StepKernel:
         K.rec64, K.n_cols64, K.rec64_slots = rec64.ctypes.data, rec64.shape[1], rec64_slots.ctypes.data
         K.every, K.row, K.t0, K.h, K.n_steps, K.max_steps = every, 0, t0, h, n_steps, max_steps
         K.k, K.phase, K.failed_op, K.term_op = 0, 0, -1, -1
+        K.n_outputs, K.nan_check, K.nan_slot, K.current_op = nan_outputs, int(nan_outputs > 0), -1, -1
         self.K = K
         self._pointer = ctypes.byref(K)
         self._keep += [bus, bus64, rec, rec64, *arrays]
@@ -253,6 +262,23 @@ class StepKernel:
         """Rows recorded."""
         return int(self.K.row)
 
+    def describe_ops(self) -> list[tuple[str, str]]:
+        """(instance, function) of every op, in kernel order (what `current_op` indexes)."""
+        out = []
+        for spec, call in zip(self.specs, self.calls):
+            if spec is not None:
+                out.append((spec.instance, spec.function))
+                continue
+            owner = getattr(call, "__self__", call)
+            inst = getattr(owner, "inst", None)
+            if inst is not None:  # a model-exchange link (cosim.me_link.MeLink)
+                out.append((inst.name, "model-exchange integration"))
+            elif hasattr(owner, "slots") and hasattr(owner, "name"):  # an algebraic-loop solver
+                out.append(("", f"solving the {owner.name}"))
+            else:
+                out.append((getattr(call, "instance", ""), getattr(call, "function", "a Python step")))
+        return out
+
     def failure(self) -> BaseException:
         """The exception the Python path would have raised for the failed call."""
         if self.error is not None:
@@ -277,5 +303,6 @@ class StepKernel:
         self.termination.request(spec.instance, spec.function, time, reason)
 
 
-__all__ = ["StepKernel", "load_kernel", "KernelUnavailable", "DONE", "EXCHANGE", "CHUNK", "FAILED", "TERMINATED"]
+__all__ = ["StepKernel", "load_kernel", "KernelUnavailable", "DONE", "EXCHANGE", "CHUNK", "FAILED", "TERMINATED",
+           "NONFINITE"]
 

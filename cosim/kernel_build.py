@@ -37,6 +37,39 @@ class KernelUnavailable(CosimError, RuntimeError):
     """The C step kernel cannot be built or loaded (no compiler, compile error)."""
 
 
+#: Environment variable that chooses the engine of ``Master(kernel=None)``: ``auto`` (the kernel
+#: when it builds, else the Python path with a warning), ``on`` (the kernel or an error) or ``off``.
+KERNEL_ENV = "FLEXLINK_KERNEL"
+_KERNEL_CHOICES = {"auto": None, "on": True, "off": False}
+
+
+def kernel_setting(kernel: bool | None) -> bool | None:
+    """The engine setting of a master: ``kernel`` itself when True/False, else ``$FLEXLINK_KERNEL``.
+
+    Parameters
+    ----------
+    kernel : bool or None
+        ``Master(kernel=...)``.
+
+    Returns
+    -------
+    bool or None
+        True (kernel required), False (Python path), None (kernel when it can be built).
+
+    Raises
+    ------
+    CosimError
+        ``$FLEXLINK_KERNEL`` is set to something else than auto, on or off.
+    """
+    if kernel is not None:
+        return bool(kernel)
+    raw = os.environ.get(KERNEL_ENV, "auto")
+    try:
+        return _KERNEL_CHOICES[raw.strip().lower()]
+    except KeyError:
+        raise CosimError(f"{KERNEL_ENV}={raw!r} is not a kernel setting: use auto (the default), on or off") from None
+
+
 def _headers() -> Path:
     import fmpy  # noqa: PLC0415
 

@@ -61,6 +61,9 @@ class LoopError(CosimError, RuntimeError):
         self.saved_to: str | None = None
         super().__init__(self._text())
 
+    def __reduce__(self) -> tuple:
+        return (type(self), (self.loop, self.time, self.residual, self.iterations, self.detail), self.__dict__)
+
     def _text(self) -> str:
         text = (f"{self.loop} did not converge at t = {self.time:.6g} s after {self.iterations} iterations "
                 f"(largest scaled change {self.residual:.3g}){self.detail}; check the loop has a solution, "

@@ -23,8 +23,8 @@ communication point it reached (`cosim.instance.Termination`).
 from __future__ import annotations
 
 import logging
+import math
 import shutil
-import tempfile
 import time as _time
 import zipfile
 from collections.abc import Callable
@@ -33,30 +33,23 @@ from typing import Any
 
 import numpy as np
 
-from cosim.errors import CosimError, PortError, StepError
+from cosim.errors import CosimError, NonFiniteOutput, PortError, RunTimeout, StepError
+from cosim.extraction_folders import new_extraction_folder, remove_stale_extraction_folders
 from cosim.fmu_file import MODEL_EXCHANGE, FmuFile
 from cosim.graph import DependencyGraph
 from cosim.instance import CallFailed, FmuInstance, Termination
-from cosim.kernel import CHUNK, DONE, EXCHANGE, TERMINATED, KernelUnavailable, StepKernel
+from cosim.kernel import CHUNK, DONE, EXCHANGE, NONFINITE, TERMINATED, KernelUnavailable, StepKernel
+from cosim.kernel_build import kernel_setting
 from cosim.loops import LoopError, LoopSolver
 from cosim.me_link import MeLink
 from cosim.port import ControllerPort
-from cosim.recording import RunResult
+from cosim.recording import RunResult, check_recording_fits
 from cosim.run_metadata import run_metadata
 from cosim.schedule import Schedule, build_schedule, final_point_calls
 from cosim.signal_bus import SignalBus
 from cosim.system import CheckedSystem, System
 
 logger = logging.getLogger(__name__)
-
-
-def _package_version() -> str:
-    try:
-        from flexlink import __version__
-
-        return __version__
-    except ImportError:  # pragma: no cover
-        return "unknown"
 
 
 class Master:
@@ -77,7 +70,8 @@ class Master:
     kernel : bool or None
         Run the communication steps in the C step kernel (`cosim.kernel`): True requires it, False
         runs the Python path (the reference, bit-identical), None (default) uses the kernel when it
-        can be built (a C compiler is there) and the Python path otherwise.
+        can be built (a C compiler is there) and the Python path otherwise; for None the
+        environment variable ``FLEXLINK_KERNEL`` (``auto``, ``on``, ``off``) decides instead.
 
     Examples
     --------
@@ -95,7 +89,10 @@ class Master:
     ) -> None:
         self.fmu_logging = fmu_logging
         #: run the steps in the C kernel (True), in Python (False), or the kernel when it can be built
-        self.kernel = kernel
+        #: (None; ``$FLEXLINK_KERNEL`` = auto | on | off sets this default)
+        self.kernel = kernel_setting(kernel)
+        #: What ran the last `run`: ``"kernel"`` (the C step kernel) or ``"python"``.
+        self.engine = ""
         if isinstance(system, System):
             if algorithm is not None or step_size is not None:
                 system = system.copy()
@@ -115,7 +112,8 @@ class Master:
         self.checked = system
         self.settings = system.settings
         self.graph = DependencyGraph(system)
-        self._tmp = Path(tempfile.mkdtemp(prefix="flexlink-cosim-"))
+        remove_stale_extraction_folders()
+        self._tmp = new_extraction_folder()
         self.instances: dict[str, FmuInstance] = {}
         self._runs = 0
         try:
@@ -256,6 +254,7 @@ class Master:
         progress: Callable[[int, int], None] | None = None,
         metadata: dict[str, Any] | None = None,
         skip_redundant: bool = True,
+        timeout: float | None = None,
     ) -> RunResult:
         """Run from ``start_time`` for ``duration`` (default: to ``stop_time``).
 
@@ -274,6 +273,10 @@ class Master:
         skip_redundant : bool
             Skip FMI calls whose inputs cannot have changed (see `cosim.schedule.build_schedule`);
             False makes every call (the results are the same, a test checks it).
+        timeout : float, optional
+            Wall-clock limit [s], checked about 200 times per run between steps: past it the run
+            stops with `cosim.errors.RunTimeout` (results so far saved). An FMU stuck inside one
+            call is not interrupted in process (run it isolated for that).
 
         Returns
         -------
@@ -287,10 +290,14 @@ class Master:
             An FMU failed; ``.result`` holds (and ``out_dir`` receives) the data up to the failure.
         LoopError
             An algebraic loop did not converge (``.result`` as for StepError).
+        RunTimeout
+            ``timeout`` passed (``.result`` as for StepError).
         """
         s = self.settings
         h = s.step_size
         span = (s.stop_time - s.start_time) if duration is None else float(duration)
+        if not (math.isfinite(span) and span > 0.0):
+            raise CosimError(f"duration {duration!r} must be a finite number of seconds > 0")
         if span > s.stop_time - s.start_time + 1e-9 * h:
             raise CosimError(
                 f"duration {span} s exceeds the system's stop_time - start_time = "
@@ -300,11 +307,11 @@ class Master:
         n_steps = int(round(span / h))
         every = int(s.record_every)
         n_rows = n_steps // every + 2  # + a final row when an FMU terminates between grid rows
+        check_recording_fits(n_rows, len(self._record_slots) + len(self.layout.exact_columns) + 1)
         meas_slots, cmd_slots, port = self._bind_port(port)
-        rec = np.zeros((n_rows, len(self._record_slots)))
         exact = self.layout.exact_columns
         exact_slots = np.array([slot for _, slot, _ in exact], dtype=np.intp)
-        rec64 = np.zeros((n_rows, len(exact)), dtype=np.int64)
+        rec, rec64 = self._buffers(n_rows, len(self._record_slots), len(exact))
         bus64 = np.frombuffer(self.layout.bus64.signed, dtype=np.int64) if exact else None
         times = s.start_time + np.arange(n_rows) * (every * h)
         bus = self.bus
@@ -321,20 +328,24 @@ class Master:
         exchange = port.exchange if port is not None else None
         rec_slots = self._record_slots
         termination = self.termination
+        n_out = self._nan_outputs
         t0 = s.start_time
         k = 0
         t = t0
         row = 0
         report = max(1, n_steps // 200)
-        failure: StepError | LoopError | None = None
+        failure: StepError | LoopError | RunTimeout | NonFiniteOutput | None = None
         other: BaseException | None = None
         # without a controller the kernel returns every `report` steps: progress, and Ctrl-C is seen
         kern = self._kernel_for(plan, rec, rec64, exact_slots, n_steps, every, port, meas_slots, measured,
                                 cmd_slots, commands, report)
+        self.engine = "python" if kern is None else "kernel"
         wall0 = _time.perf_counter()
         try:
             self._initialize()
             wall0 = _time.perf_counter()
+            deadline = None if timeout is None else wall0 + float(timeout)
+            watch = progress is not None or deadline is not None
             if kern is not None:
                 K = kern.K
                 advance = kern.advance
@@ -342,13 +353,12 @@ class Master:
                     code = advance()
                     if code == EXCHANGE:
                         exchange(K.t, measured, commands)
-                        if progress is not None and K.k % report == 0:
-                            progress(K.k, n_steps)
+                        if watch and K.k % report == 0:
+                            self._watch(progress, deadline, timeout, K.k, n_steps, K.t)
                         continue
                     k, t, row = kern.k, kern.t, kern.row
                     if code == CHUNK:
-                        if progress is not None:
-                            progress(k, n_steps)
+                        self._watch(progress, deadline, timeout, k, n_steps, t)
                         continue
                     if code == DONE:
                         break
@@ -356,6 +366,8 @@ class Master:
                         kern.record_termination()
                         row = self._final_point(t0 + k * h, k % every == 0, rec, rec64, bus64, exact_slots, times, row)
                         break
+                    if code == NONFINITE:
+                        raise self._non_finite(int(K.nan_slot), t, k)
                     raise kern.failure()
             while kern is None:  # the Python path (the reference of the kernel)
                 t = t0 + k * h
@@ -373,6 +385,8 @@ class Master:
                         bus[cmd_slots] = commands
                     for f in full_after:
                         f(t)
+                if n_out and not np.isfinite(bus[:n_out]).all():
+                    raise self._non_finite(int(np.flatnonzero(~np.isfinite(bus[:n_out]))[0]), t, k)
                 if k % every == 0:
                     np.take(bus, rec_slots, out=rec[row])
                     if exact:
@@ -386,8 +400,8 @@ class Master:
                 if termination.requested:
                     row = self._final_point(t0 + k * h, k % every == 0, rec, rec64, bus64, exact_slots, times, row)
                     break
-                if progress is not None and k % report == 0:
-                    progress(k, n_steps)
+                if watch and k % report == 0:
+                    self._watch(progress, deadline, timeout, k, n_steps, t)
         except BaseException as exc:
             if kern is not None:
                 k, t, row = kern.k, kern.t, kern.row
@@ -408,6 +422,8 @@ class Master:
         )
         if termination.requested:
             result.termination = termination.as_dict()
+        if self.settings.nan == "warn":
+            self._warn_non_finite(result)
         if other is not None:
             result.metadata["interrupted"] = f"{type(other).__name__}: {other} at t = {t:.6g} s (step {k})"
         if out_dir is not None:
@@ -420,6 +436,24 @@ class Master:
             raise failure
         return result
 
+    def _buffers(self, rows: int, columns: int, columns64: int) -> tuple[np.ndarray, np.ndarray]:
+        """The recording matrices of a run (float64 and the exact int64 columns); an isolated
+        run's child puts them in shared memory (`cosim.isolation`)."""
+        return np.zeros((rows, columns)), np.zeros((rows, columns64), dtype=np.int64)
+
+    def _kernel_status(self) -> Any:
+        """Memory for the kernel's state (None: private); see `_buffers`."""
+        return None
+
+    @staticmethod
+    def _watch(progress: Callable[[int, int], None] | None, deadline: float | None, timeout: float | None,
+               k: int, n_steps: int, t: float) -> None:
+        """Between steps: report progress, enforce the wall-clock limit."""
+        if progress is not None:
+            progress(k, n_steps)
+        if deadline is not None and _time.perf_counter() > deadline:
+            raise RunTimeout(float(timeout), t, k)
+
     def _failure(self, exc: BaseException, t: float, k: int) -> tuple[StepError | LoopError | None,
                                                                       BaseException | None]:
         """(failure, other): an FMU or loop failure becomes a StepError / LoopError; anything else
@@ -428,13 +462,38 @@ class Master:
             inst = self.instances[exc.instance]
             inst.failed_status = max(inst.failed_status, exc.status)
             failure = StepError(exc.instance, exc.function, exc.status, t, k, list(inst.log))
-            logger.error("%s", failure)
+            logger.info("%s", failure)  # the exception carries it (the CLI prints it once)
             return failure, None
         if isinstance(exc, LoopError):
             exc.step = k
-            logger.error("%s", exc)
+            logger.info("%s", exc)
+            return exc, None
+        if isinstance(exc, (RunTimeout, NonFiniteOutput)):
+            logger.info("%s", exc)
             return exc, None
         return None, exc
+
+    @property
+    def _nan_outputs(self) -> int:
+        """Bus slots checked for non-finite values at every point (the FMU outputs), 0: no check."""
+        return self.layout.command_start if self.settings.nan == "error" else 0
+
+    def _non_finite(self, slot: int, t: float, k: int) -> NonFiniteOutput:
+        inst, var = self.layout.name_of_slot(slot)
+        return NonFiniteOutput(inst, var, float(self.bus[slot]), t, k)
+
+    def _warn_non_finite(self, result: RunResult) -> None:
+        """``nan = "warn"``: name each recorded column that holds non-finite values, once."""
+        bad = ~np.isfinite(result.data)
+        if not bad.any():
+            return
+        first = {}
+        for j in np.flatnonzero(bad.any(axis=0)):
+            i = int(np.argmax(bad[:, j]))
+            first[result.columns[j]] = float(result.time[i])
+            logger.warning("non-finite values in '%s' from t = %.6g s (nan = \"warn\")", result.columns[j],
+                           result.time[i])
+        result.metadata["non_finite"] = first
 
     def _kernel_for(self, plan: Schedule, rec: np.ndarray, rec64: np.ndarray, exact_slots: np.ndarray,
                     n_steps: int, every: int, port: ControllerPort | None, meas_slots: np.ndarray,
@@ -452,7 +511,7 @@ class Master:
             return StepKernel(plan, self.bus, bus64, self.termination, self.settings.start_time,
                               self.settings.step_size, n_steps, every, rec, rec64,
                               self._record_slots.astype(np.int64), exact_slots.astype(np.int64), ports,
-                              max_steps=report)
+                              max_steps=report, nan_outputs=self._nan_outputs, status=self._kernel_status())
         except KernelUnavailable as exc:
             if self.kernel is True:
                 raise

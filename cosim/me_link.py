@@ -62,6 +62,9 @@ class MeLink:
                 out.append(self.inst.make_setter(vtype, continuous, bus, bus64, on_change=self._continuous))
             if discrete:
                 out.append(self.inst.make_setter(vtype, discrete, bus, bus64, on_change=self._discrete))
+        for setter in out:  # for messages about a crash inside (cosim.kernel.StepKernel.describe_ops)
+            setter.instance = self.inst.name  # type: ignore[attr-defined]
+            setter.function = "model-exchange input setting"  # type: ignore[attr-defined]
         self._setters = out
         return out
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-from cosim.recording import RunResult
+from cosim.recording import RunResult, atomic_write
 
 logger = logging.getLogger(__name__)
 
@@ -63,7 +63,7 @@ def plot_run(result: RunResult, path: str | Path, columns: list[str] | None = No
     fig.suptitle(f"{name}{status}", fontsize=10)
     fig.tight_layout()
     path = Path(path)
-    fig.savefig(path, dpi=110)
+    atomic_write(path, lambda f: fig.savefig(f, dpi=110, format="png"), binary=True)
     plt.close(fig)
     logger.info("plot written to %s", path)
     return path

@@ -106,6 +106,36 @@ class RunResult:
         return folder
 
 
+def available_memory() -> int | None:
+    """Bytes of memory available to a new allocation (Linux ``MemAvailable``), None if unknown."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
+
+
+def check_recording_fits(rows: int, columns: int, fraction: float = 0.8) -> None:
+    """Refuse a recording of ``rows`` x ``columns`` float64 values that memory cannot hold.
+
+    Raises
+    ------
+    CosimError
+        With the size needed, the memory available and what to change.
+    """
+    need = rows * columns * 8
+    avail = available_memory()
+    if avail is not None and need > fraction * avail:
+        raise CosimError(
+            f"the run would record {rows:,} rows x {columns} columns = {need / 2**30:.1f} GiB, more than the "
+            f"{avail / 2**30:.1f} GiB of memory available; shorten the run, record fewer variables, or record "
+            "every k-th point (recording.every)"
+        )
+
+
 def load_run(folder: str | Path) -> RunResult:
     """Read a run folder written by `RunResult.save`."""
     folder = Path(folder)

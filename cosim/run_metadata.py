@@ -80,6 +80,7 @@ def run_metadata(
             "communication_order": master.graph.communication_order,
             "gauss_seidel_order": master.graph.gauss_seidel_order,
             "loops": s.loops,
+            "engine": master.engine,
         },
         "fmus": fmus,
         "connections": [[c.source, c.target] for c in sysdef.connections],
@@ -99,12 +100,17 @@ def run_metadata(
     if failure is not None:
         if hasattr(failure, "fmu_log"):
             meta["failure"] = {
-                "instance": failure.instance, "function": failure.function, "status": failure.status,
-                "time": failure.time, "step": failure.step, "fmu_log": failure.fmu_log,
+                "kind": "fmu", "instance": failure.instance, "function": failure.function,
+                "status": failure.status, "time": failure.time, "step": failure.step, "fmu_log": failure.fmu_log,
             }
         else:
-            meta["failure"] = {"loop": getattr(failure, "loop", ""), "time": getattr(failure, "time", None),
+            kind = "loop" if hasattr(failure, "loop") else ("non-finite" if hasattr(failure, "variable") else "timeout")
+            meta["failure"] = {"kind": kind, "time": getattr(failure, "time", None),
                                "step": getattr(failure, "step", None), "message": str(failure)}
+            if kind == "loop":
+                meta["failure"]["loop"] = failure.loop
+            if kind == "non-finite":
+                meta["failure"].update(instance=failure.instance, variable=failure.variable)
     if master.termination.requested:
         meta["termination"] = master.termination.as_dict()
         meta["stopped_at"] = master.termination.time

@@ -134,6 +134,21 @@ class SignalBus:
         self.record_slots = np.array(slots, dtype=np.intp)
         self.column_types = types
 
+    def name_of_slot(self, slot: int) -> tuple[str, str]:
+        """(instance, variable) of an FMU output slot (``var[i,...]`` for an array element)."""
+        best = ("", "")
+        for ref, first in self.slot.items():
+            inst, var = split_ref(ref, "slot")
+            if inst == PORT_NAME or first > slot:
+                continue
+            shape = self._checked.shape(inst, var)
+            size = math.prod(shape) if shape else 1
+            if slot < first + size:
+                if not shape:
+                    return inst, var
+                return inst, element_names(var, shape)[slot - first]
+        return best
+
     def slot_of(self, ref: str) -> int:
         """Slot of ``inst.var`` or of one element ``inst.var[i,j]`` (or ``port.<command>``)."""
         if ref in self.slot:

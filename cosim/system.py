@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import copy
 import logging
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -37,6 +38,7 @@ PORT_NAME = "port"
 #: Keys of `Component.options`: how an instance is driven (see docs/systems.md).
 COMPONENT_OPTIONS = ("interface", "solver", "method", "rtol", "atol", "step_size")
 LOOP_POLICIES = ("refuse", "solve")
+NAN_POLICIES = ("error", "warn")
 
 
 @dataclass
@@ -95,6 +97,9 @@ class MasterSettings:
     loop_tolerance : float
         Convergence test of ``"solve"``: every iterated input changes by less than
         ``loop_tolerance * max(|u|, 1)``.
+    nan : str
+        ``"error"`` (default): a NaN or infinite FMU output stops the run naming the FMU and the
+        variable; ``"warn"``: the run goes on and each such column is reported once.
     """
 
     step_size: float
@@ -105,6 +110,7 @@ class MasterSettings:
     record_every: int = 1
     loops: str = "refuse"
     loop_tolerance: float = 1e-10
+    nan: str = "error"
 
 
 def split_ref(ref: str, what: str) -> tuple[str, str]:
@@ -124,7 +130,7 @@ class System:
     ----------
     name : str
         Name of the system (used for run folders and metadata).
-    step_size, stop_time, start_time, algorithm, order, record_every, loops, loop_tolerance
+    step_size, stop_time, start_time, algorithm, order, record_every, loops, loop_tolerance, nan
         See `MasterSettings`.
     base_dir : path, optional
         Folder relative FMU paths are resolved against (the TOML file's folder).
@@ -142,10 +148,11 @@ class System:
         base_dir: str | Path | None = None,
         loops: str = "refuse",
         loop_tolerance: float = 1e-10,
+        nan: str = "error",
     ) -> None:
         self.name = name
         self.settings = MasterSettings(step_size, stop_time, start_time, algorithm, order, record_every,
-                                       loops, loop_tolerance)
+                                       loops, loop_tolerance, nan)
         self.base_dir = Path(base_dir) if base_dir is not None else Path.cwd()
         self.components: dict[str, Component] = {}
         self.connections: list[Connection] = []
@@ -153,6 +160,10 @@ class System:
         self.commands: dict[str, str] = {}
         self.recorded: list[str] = []
         self.description = ""
+        #: Control law of ``flexlink run`` when none is named (``[controller] law``; a
+        #: ``controller.registry`` name), and its keyword settings (``[controller] params``).
+        self.default_law: str | None = None
+        self.law_params: dict[str, Any] = {}
 
     # -- builder API -----------------------------------------------------------------------
     def add_fmu(
@@ -311,6 +322,10 @@ class System:
             Any inconsistency, with a message naming the instances and variables.
         """
         s = self.settings
+        if s.nan not in NAN_POLICIES:
+            raise SystemDefinitionError(
+                f"system '{self.name}': nan = {s.nan!r} unknown; use one of {NAN_POLICIES}"
+            )
         if s.loops not in LOOP_POLICIES:
             raise SystemDefinitionError(
                 f"system '{self.name}': loops = {s.loops!r} unknown; use one of {LOOP_POLICIES}"
@@ -324,6 +339,12 @@ class System:
             raise SystemDefinitionError(
                 f"system '{self.name}': algorithm {s.algorithm!r} unknown; use one of {ALGORITHMS}"
             )
+        for key in ("step_size", "stop_time", "start_time"):
+            value = getattr(s, key)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise SystemDefinitionError(
+                    f"system '{self.name}': {key} = {value!r} must be a finite number of seconds"
+                )
         if not (s.step_size > 0.0):
             raise SystemDefinitionError(f"system '{self.name}': step_size must be > 0, got {s.step_size}")
         if not (s.stop_time > s.start_time):

@@ -7,6 +7,7 @@ algebraic loops are reported before anything runs.
 
 from __future__ import annotations
 
+import difflib
 import logging
 import tomllib
 from pathlib import Path
@@ -21,19 +22,25 @@ logger = logging.getLogger(__name__)
 
 _TOP = {"system", "fmus", "connections", "controller", "recording"}
 _SYSTEM = {"name", "description", "step_size", "stop_time", "start_time", "algorithm", "order", "loops",
-           "loop_tolerance"}
+           "loop_tolerance", "nan"}
 _FMU = {"fmu", "fmi", "start", *COMPONENT_OPTIONS}
 _CONNECTION = {"from", "to"}
-_CONTROLLER = {"measured", "commands", "law"}
+_CONTROLLER = {"measured", "commands", "law", "params"}
 _RECORDING = {"variables", "every"}
 
 
 def _unknown(where: str, got: dict[str, Any], allowed: set[str], source: str) -> None:
     extra = sorted(set(got) - allowed)
     if extra:
+        hints = []
+        for key in extra:
+            close = difflib.get_close_matches(key, sorted(allowed), n=1, cutoff=0.6)
+            if close:
+                hints.append(f"{close[0]!r}" if len(extra) == 1 else f"{close[0]!r} for {key!r}")
+        hint = f" (did you mean {', '.join(hints)}?)" if hints else ""
         raise SystemDefinitionError(
             f"{source}: unknown key{'s' if len(extra) > 1 else ''} {', '.join(map(repr, extra))} in "
-            f"{where}; allowed: {', '.join(sorted(allowed))}"
+            f"{where}{hint}; allowed: {', '.join(sorted(allowed))}"
         )
 
 
@@ -59,7 +66,7 @@ def system_from_dict(data: dict[str, Any], base_dir: Path, source: str = "<dict>
     name = _require("[system]", head, "name", str, source)
     step = float(_require("[system]", head, "step_size", (int, float), source))
     stop = float(_require("[system]", head, "stop_time", (int, float), source))
-    start = float(head.get("start_time", 0.0))
+    start = float(_require("[system]", head, "start_time", (int, float), source)) if "start_time" in head else 0.0
     algorithm = head.get("algorithm", "gauss-seidel")
     order = head.get("order")
     rec = data.get("recording", {})
@@ -72,7 +79,7 @@ def system_from_dict(data: dict[str, Any], base_dir: Path, source: str = "<dict>
     loops = head.get("loops", "refuse")
     tolerance = head.get("loop_tolerance", 1e-10)
     system = System(name, step, stop, start, algorithm, order, every, base_dir=base_dir, loops=loops,
-                    loop_tolerance=tolerance)
+                    loop_tolerance=tolerance, nan=head.get("nan", "error"))
     system.description = str(head.get("description", ""))
     fmus = data.get("fmus")
     if not isinstance(fmus, dict) or not fmus:
@@ -113,7 +120,15 @@ def system_from_dict(data: dict[str, Any], base_dir: Path, source: str = "<dict>
             if not isinstance(ref, str):
                 raise SystemDefinitionError(f"{source}: controller.{key}.{sig} must be 'instance.variable'")
             add(sig, ref)
-    system.default_law = ctrl.get("law")  # type: ignore[attr-defined]
+    law = ctrl.get("law")
+    if law is not None and not isinstance(law, str):
+        raise SystemDefinitionError(f"{source}: controller.law must be a control-law name such as \"foc\"")
+    params = ctrl.get("params", {})
+    if not isinstance(params, dict):
+        raise SystemDefinitionError(f"{source}: [controller.params] must be a table of the law's settings "
+                                    "(e.g. dead_zone = \"auto\")")
+    system.default_law = law
+    system.law_params = dict(params)
     variables = rec.get("variables", [])
     if not isinstance(variables, list) or not all(isinstance(v, str) for v in variables):
         raise SystemDefinitionError(f"{source}: recording.variables must be a list of 'instance.variable'")
@@ -172,6 +187,8 @@ def system_to_dict(system: System) -> dict[str, Any]:
     if s.loops != "refuse":
         head["loops"] = s.loops
         head["loop_tolerance"] = s.loop_tolerance
+    if s.nan != "error":
+        head["nan"] = s.nan
     fmus: dict[str, Any] = {}
     for c in system.components.values():
         t: dict[str, Any] = {"fmu": c.fmu}
@@ -188,8 +205,10 @@ def system_to_dict(system: System) -> dict[str, Any]:
         ctrl["measured"] = dict(system.measured)
     if system.commands:
         ctrl["commands"] = dict(system.commands)
-    if getattr(system, "default_law", None):
-        ctrl["law"] = system.default_law  # type: ignore[attr-defined]
+    if system.default_law:
+        ctrl["law"] = system.default_law
+    if system.law_params:
+        ctrl["params"] = dict(system.law_params)
     if ctrl:
         data["controller"] = ctrl
     data["recording"] = {"variables": list(system.recorded), "every": s.record_every}

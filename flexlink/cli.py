@@ -8,10 +8,13 @@ clear one-line message and a non-zero exit status.
 from __future__ import annotations
 
 import argparse
+import difflib
 import importlib
 import logging
+import re
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 from flexlink import __version__
 
@@ -20,22 +23,37 @@ logger = logging.getLogger(__name__)
 #: Modules that provide sub-commands, in the order they appear in ``flexlink --help``.
 COMMAND_MODULES: tuple[str, ...] = (
     "cosim.cli",
+    "cosim.export_cli",
     "fmus.cli",
     "controller.cli",
     "hil.cli",
+    "hil.conformance.cli",
     "campaigns.cli",
 )
 
 
+class SuggestingParser(argparse.ArgumentParser):
+    """An ArgumentParser whose "invalid choice" errors add the closest valid choice."""
+
+    def error(self, message: str) -> NoReturn:  # noqa: D102 (argparse API)
+        match = re.search(r"invalid choice: '([^']*)' \(choose from (.*)\)", message)
+        if match:
+            choices = re.findall(r"'([^']*)'", match.group(2))
+            close = difflib.get_close_matches(match.group(1), choices, n=1, cutoff=0.5)
+            if close:
+                message += f"; did you mean '{close[0]}'?"
+        super().error(message)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Build the argument parser with every available sub-command."""
-    parser = argparse.ArgumentParser(
+    parser = SuggestingParser(
         prog="flexlink",
         description="Co-simulate, design and test controllers for lightweight flexible-link robots.",
     )
     parser.add_argument("--version", action="version", version=f"flexlink-cosim {__version__}")
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv: debug)")
-    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=SuggestingParser)
     for name in COMMAND_MODULES:
         try:
             module = importlib.import_module(name)

@@ -41,7 +41,8 @@ int64_t flx_sizeof_kernel(void) { return (int64_t)sizeof(flx_kernel); }
     X(flx_kernel, rec_slots) X(flx_kernel, rec64) X(flx_kernel, n_cols64) X(flx_kernel, rec64_slots) \
     X(flx_kernel, every) X(flx_kernel, row) X(flx_kernel, t0) X(flx_kernel, h) X(flx_kernel, n_steps) \
     X(flx_kernel, max_steps) X(flx_kernel, k) X(flx_kernel, phase) X(flx_kernel, t) X(flx_kernel, failed_op) \
-    X(flx_kernel, status) X(flx_kernel, early_return) X(flx_kernel, term_op) X(flx_kernel, term_time)
+    X(flx_kernel, status) X(flx_kernel, early_return) X(flx_kernel, term_op) X(flx_kernel, term_time) \
+    X(flx_kernel, n_outputs) X(flx_kernel, nan_check) X(flx_kernel, nan_slot) X(flx_kernel, current_op)
 
 int64_t flx_layout(int64_t *out, int64_t n) {
     int64_t i = 0;
@@ -157,6 +158,7 @@ static int run_ops(flx_kernel *K, int64_t start, int64_t end, double t) {
     for (j = start; j < end; j++) {
         const flx_op *op = &K->ops[j];
         int32_t st = 0;
+        ((volatile flx_kernel *)K)->current_op = j; /* visible to a watching parent after a crash */
         switch (op->kind) {
         case FLX_OP_SET:
             fill(op, K->bus, K->bus64);
@@ -216,6 +218,15 @@ int32_t flx_advance(flx_kernel *K) {
             if (k == 0 ? run_ops(K, K->first_after_start, K->first_after_end, K->t)
                        : run_ops(K, K->after_start, K->after_end, K->t)) {
                 return FLX_FAILED;
+            }
+        }
+        if (K->nan_check) {
+            int64_t i;
+            for (i = 0; i < K->n_outputs; i++) {
+                if (!isfinite(K->bus[i])) {
+                    K->nan_slot = i;
+                    return FLX_NONFINITE;
+                }
             }
         }
         if (k % K->every == 0) {

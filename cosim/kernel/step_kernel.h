@@ -34,7 +34,8 @@ enum {
     FLX_EXCHANGE = 1,     /* at a communication point: measured filled, waiting for commands */
     FLX_CHUNK = 2,        /* max_steps steps made (progress reports, Ctrl-C) */
     FLX_FAILED = 3,       /* an FMI call or a callback failed: failed_op, status */
-    FLX_TERMINATED = 4    /* an FMU asked to end the simulation during the last step */
+    FLX_TERMINATED = 4,   /* an FMU asked to end the simulation during the last step */
+    FLX_NONFINITE = 5     /* an FMU output is NaN or infinite at the current point: nan_slot */
 };
 
 /* callback into Python: 0 ok, 1 raised (the exception is kept in Python), 2 termination requested */
@@ -98,6 +99,12 @@ typedef struct {
     int32_t early_return; /* FMI 3 doStep returned early without terminateSimulation */
     int64_t term_op;      /* the op that asked to terminate (-1: none) */
     double term_time;
+    /* non-finite outputs: bus[0 .. n_outputs) checked at every point before recording when nan_check */
+    int64_t n_outputs;
+    int64_t nan_check;
+    int64_t nan_slot;
+    /* the op being executed (an isolated run's parent reads it after a crash) */
+    int64_t current_op;
 } flx_kernel;
 
 int32_t flx_advance(flx_kernel *K);

@@ -145,8 +145,8 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
 void fmi2FreeInstance(fmi2Component c) {
     ModelInstance *inst = INST;
     void *ctx;
-    if (!inst) {
-        return;
+    if (!inst || !flx_untrack_instance(inst)) {
+        return; /* NULL, already freed, or not an instance of this FMU: nothing to free */
     }
     ctx = inst->wrapper_context;
     flx_free_instance(inst);

@@ -150,8 +150,8 @@ fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName,
 void fmi3FreeInstance(fmi3Instance instance) {
     ModelInstance *inst = INST;
     void *ctx;
-    if (!inst) {
-        return;
+    if (!inst || !flx_untrack_instance(inst)) {
+        return; /* NULL, already freed, or not an instance of this FMU: nothing to free */
     }
     ctx = inst->wrapper_context;
     flx_free_instance(inst);

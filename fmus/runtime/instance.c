@@ -11,6 +11,7 @@
  * restores the data from before the call, so that no non-finite value is ever visible.
  */
 #include <math.h>
+#include <pthread.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -295,6 +296,50 @@ static void load_start_values(ModelInstance *inst) {
     inst->data.outputs_stale = true;
 }
 
+/* ---- the live instances of this library ----------------------------------------------------
+ * FMI forbids calling fmiFreeInstance twice, but a master's bug must not crash the host: every
+ * instance this library created is listed here, and freeing a pointer that is not listed (already
+ * freed, or not ours) does nothing. */
+static pthread_mutex_t live_lock = PTHREAD_MUTEX_INITIALIZER;
+static ModelInstance **live = NULL;
+static size_t n_live = 0;
+static size_t cap_live = 0;
+
+static bool track_instance(ModelInstance *inst) {
+    bool ok = true;
+    pthread_mutex_lock(&live_lock);
+    if (n_live == cap_live) {
+        size_t cap = cap_live ? 2 * cap_live : 16;
+        ModelInstance **grown = (ModelInstance **)realloc(live, cap * sizeof(ModelInstance *));
+        if (grown) {
+            live = grown;
+            cap_live = cap;
+        } else {
+            ok = false;
+        }
+    }
+    if (ok) {
+        live[n_live++] = inst;
+    }
+    pthread_mutex_unlock(&live_lock);
+    return ok;
+}
+
+bool flx_untrack_instance(ModelInstance *inst) {
+    bool found = false;
+    size_t i;
+    pthread_mutex_lock(&live_lock);
+    for (i = 0; i < n_live; i++) {
+        if (live[i] == inst) {
+            live[i] = live[--n_live];
+            found = true;
+            break;
+        }
+    }
+    pthread_mutex_unlock(&live_lock);
+    return found;
+}
+
 ModelInstance *flx_instantiate(int fmi_version, FlxInterface interface, const char *instance_name,
                                const char *token, const char *resource_dir, bool logging_on,
                                FlxLogSink sink, void *wrapper_context) {
@@ -328,6 +373,12 @@ ModelInstance *flx_instantiate(int fmi_version, FlxInterface interface, const ch
         return NULL;
     }
     load_start_values(inst);
+    if (!track_instance(inst)) {
+        free(inst->instance_name);
+        free(inst->resource_dir);
+        free(inst);
+        return NULL;
+    }
     flx_log_status(inst, FLX_OK, "instantiated %s (FMI %d, %s) with resources at '%s'", MODEL_NAME,
                    fmi_version,
                    interface == FLX_MODEL_EXCHANGE_INSTANCE ? "model exchange" : "co-simulation",

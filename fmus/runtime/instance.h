@@ -88,6 +88,9 @@ ModelInstance *flx_instantiate(int fmi_version, FlxInterface interface, const ch
                                const char *token, const char *resource_dir, bool logging_on,
                                FlxLogSink sink, void *wrapper_context);
 void flx_free_instance(ModelInstance *inst);
+/* Remove ``inst`` from this library's live instances; false when it is not one (freed already, or
+ * not ours): the FMI wrappers then ignore the free instead of freeing twice. */
+bool flx_untrack_instance(ModelInstance *inst);
 FlxStatus flx_set_debug_logging(ModelInstance *inst, const char *function, bool logging_on,
                                 size_t n_categories, const char *const categories[]);
 FlxStatus flx_enter_initialization(ModelInstance *inst, const char *function, double start_time,

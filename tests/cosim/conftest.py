@@ -84,3 +84,16 @@ def lowpass_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
     if proc.returncode != 0 or not fmu.is_file():
         pytest.fail(f"pythonfmu build failed: {proc.stdout[-500:]} {proc.stderr[-500:]}")
     return fmu
+
+
+@pytest.fixture(params=["kernel", "python"])
+def both_engines(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
+    """Run the test on the C step kernel and again on the Python path (``FLEXLINK_KERNEL``).
+
+    The two engines implement every master behaviour twice (the Python path is the kernel's
+    reference); a module marked ``pytestmark = pytest.mark.usefixtures("both_engines")`` checks
+    each behaviour on both, so a regression in either is seen. ``Master(kernel=...)`` given
+    explicitly in a test still wins.
+    """
+    monkeypatch.setenv("FLEXLINK_KERNEL", "on" if request.param == "kernel" else "off")
+    return request.param

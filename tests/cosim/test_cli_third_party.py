@@ -83,3 +83,12 @@ to = "a.u1"
     assert "algebraic loop between a, b" in caplog.text and "did not converge" in caplog.text
     assert "Traceback" not in caplog.text
     assert json.loads((tmp_path / "run" / "run.json").read_text())["complete"] is False
+
+
+def test_exported_ssp_runs_with_flexlink_run(tmp_path, capsys):
+    assert main(["export", "ssp", "flexlink1dof", "--out", str(tmp_path / "r.ssp")]) == 0
+    assert main(["run", str(tmp_path / "r.ssp"), "--duration", "0.1", "--json", "--no-plot",
+                 "--out", str(tmp_path / "run")]) == 0
+    out = capsys.readouterr().out
+    summary = json.loads(out[out.index("{"):])
+    assert summary["system"] == "flexlink1dof" and summary["steps"] == 100 and summary["complete"]

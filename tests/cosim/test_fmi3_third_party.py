@@ -13,6 +13,8 @@ from cosim.fmu_file import FmuFile
 from cosim.master import Master
 from cosim.system import System
 
+pytestmark = pytest.mark.usefixtures("both_engines")  # every test on the kernel and the Python path
+
 
 def _f3(gemseo_dir, **start) -> System:
     return System("f3", 0.1, 1.0).add_fmu("m", gemseo_dir / "FMU3Model.fmu", start=start)

@@ -15,6 +15,8 @@ from cosim.port import OpenLoopPort
 from cosim.system import System
 from cosim.system_toml import load_system
 
+pytestmark = pytest.mark.usefixtures("both_engines")  # every test on the kernel and the Python path
+
 pytest.importorskip("fmus")
 
 NUMERIC = ["Float32", "Float64", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64",
@@ -67,6 +69,31 @@ def test_every_numeric_type_crosses_a_connection_exactly(tmp_path, all_types):
     assert params["label"] == "all types"
 
 
+def test_elements_of_a_matrix_are_addressed_row_major(all_types):
+    """mat_out[i,j] (shape [2, 3], FMI 3 row-major, 1-based) carries mat's element (i - 1) * 3 + j,
+    as a connection source, a recorded element and a measured signal."""
+    mat = [10.0, 20.0, 30.0, 40.0, 50.0, 60.0]
+    s = System("elements", 0.1, 0.2).add_fmu("a", all_types, start={"mat": mat})
+    seen = []
+    for i in (1, 2):
+        for j in (1, 2, 3):
+            b = f"b{i}{j}"
+            s.add_fmu(b, all_types).connect(f"a.mat_out[{i},{j}]", f"{b}.Float64_in").record(f"{b}.Float64_out")
+            s.measure(f"m{i}{j}", f"a.mat_out[{i},{j}]")
+    s.record("a.mat_out[2,1]")
+
+    class Spy(OpenLoopPort):
+        def exchange(self, t, measured, out):
+            seen.append(list(measured))
+
+    names = [f"m{i}{j}" for i in (1, 2) for j in (1, 2, 3)]
+    with Master(s) as m:
+        r = m.run(Spy([], lambda t: [], names))
+    assert [r[f"b{i}{j}.Float64_out"][-1] for i in (1, 2) for j in (1, 2, 3)] == mat
+    assert r["a.mat_out[2,1]"][-1] == 40.0
+    assert seen[-1] == mat
+
+
 def test_string_and_binary_start_values(all_types):
     s = System("sb", 0.1, 0.2).add_fmu("a", all_types, start={"label": "héllo", "blob": "0xDEADbeef00"})
     with Master(s) as m:
@@ -109,6 +136,16 @@ def test_integer_signals_reach_the_controller(all_types):
 def test_connection_checks(all_types, src, dst, match):
     s = System("bad", 0.1, 1.0).add_fmu("a", all_types).add_fmu("b", all_types).connect(src, dst)
     with pytest.raises(SystemDefinitionError, match=match):
+        s.check()
+
+
+@pytest.mark.parametrize("m", [1, 2, 4])
+def test_arrays_of_the_same_rank_and_other_sizes_are_not_connected(all_types, state_space, m):
+    """vec_out has shape [3]; StateSpace's input u has shape [m] (structural parameter)."""
+    s = System("bad", 0.1, 1.0).add_fmu("a", all_types).add_fmu("ss", state_space, start={"m": m})
+    s.connect("a.vec_out", "ss.u")
+    with pytest.raises(SystemDefinitionError, match=rf"shape mismatch, output 'a.vec_out' has shape \[3\] but input "
+                                                    rf"'ss.u' has shape \[{m}\]"):
         s.check()
 
 

@@ -171,6 +171,7 @@ def test_without_a_compiler_the_python_path_runs(monkeypatch, caplog):
 
     monkeypatch.setattr(kernel_module, "_LIB", [])
     monkeypatch.setattr(kernel_module, "kernel_library", unavailable)
+    monkeypatch.setenv("FLEXLINK_KERNEL", "auto")   # the suite's default is "on"
     s = builtin_system("flexlink1dof")
     with Master(s) as m:
         r = m.run(_open_port(s), duration=0.05)
@@ -178,6 +179,25 @@ def test_without_a_compiler_the_python_path_runs(monkeypatch, caplog):
     assert "running the Python path" in caplog.text
     with Master(s, kernel=True) as m, pytest.raises(KernelUnavailable, match="no C compiler"):
         m.run(_open_port(s), duration=0.05)
+
+
+@pytest.mark.parametrize("value, expected", [("auto", None), ("on", True), ("OFF", False), (" on ", True)])
+def test_kernel_environment_variable_sets_the_default(monkeypatch, value, expected):
+    from cosim.kernel_build import kernel_setting
+
+    monkeypatch.setenv("FLEXLINK_KERNEL", value)
+    assert kernel_setting(None) is expected
+    assert kernel_setting(False) is False and kernel_setting(True) is True   # an explicit choice wins
+
+
+def test_kernel_environment_variable_typo_names_the_choices(monkeypatch):
+    from cosim.errors import CosimError
+    from cosim.kernel_build import kernel_setting
+
+    monkeypatch.setenv("FLEXLINK_KERNEL", "yes")
+    with pytest.raises(CosimError, match=r"FLEXLINK_KERNEL='yes' is not a kernel setting: use auto \(the default\), "
+                                         r"on or off"):
+        kernel_setting(None)
 
 
 def test_struct_layout_matches_the_c_library():

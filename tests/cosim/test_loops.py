@@ -13,6 +13,8 @@ from cosim.master import Master
 from cosim.port import OpenLoopPort
 from cosim.system import System
 
+pytestmark = pytest.mark.usefixtures("both_engines")  # every test on the kernel and the Python path
+
 
 def _two_adds(gemseo_dir, k1a: float, k1b: float, loops: str = "solve", **kw) -> System:
     """a.y = k1a * b.y + 1 (a.u2 = 1, k2 = 1) and b.y = k1b * a.y: a loop of direct feedthrough."""
@@ -114,6 +116,19 @@ def test_newton_takes_over_when_relaxation_fails():
     np.testing.assert_allclose(bus, np.linalg.solve(np.eye(2) - a, b), rtol=1e-9)
     assert solver.newton_iterations >= 1
     assert solver.max_iterations_at_a_point > FIXED_POINT_ITERATIONS
+
+
+@pytest.mark.parametrize("a", [-3.0, -1.5, 0.5, 2.0, 3.0])
+def test_aitken_relaxation_solves_a_scalar_linear_loop_without_newton(a):
+    """u -> a u + 1: plain iteration diverges for |a| > 1; Aitken's relaxation is exact for a
+    scalar linear map after one secant update (omega = 1 / (1 - a), inside the clip [-2, 2] for
+    these gains), so the fixed-point phase converges in at most 3 iterations, to 1 / (1 - a),
+    without Newton."""
+    solver, bus = _solver(lambda u: a * u + 1.0, 1)
+    solver(0.0)
+    assert abs(bus[0] - 1.0 / (1.0 - a)) <= 1e-9 * max(1.0, abs(1.0 / (1.0 - a)))
+    assert solver.newton_iterations == 0
+    assert solver.max_iterations_at_a_point <= 3
 
 
 def test_cosine_fixed_point_by_iteration():

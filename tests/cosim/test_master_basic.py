@@ -14,6 +14,8 @@ from cosim.port import OpenLoopPort
 from cosim.recording import load_run
 from cosim.system import System
 
+pytestmark = pytest.mark.usefixtures("both_engines")  # every test on the kernel and the Python path
+
 
 @pytest.mark.parametrize("name,outputs,start", [
     ("ramp.fmu", ["out"], {"ramp.duration": 0.5, "ramp.height": 2.0}),

@@ -16,6 +16,8 @@ from cosim.master import Master
 from cosim.system import System
 from cosim.system_toml import dump_system, load_system
 
+pytestmark = pytest.mark.usefixtures("both_engines")  # every test on the kernel and the Python path
+
 
 def _ours(path, outputs, h, t1, **options):
     s = System("me", h, t1).add_fmu("m", path, interface="model-exchange", **options)
@@ -184,5 +186,44 @@ def test_unknown_option_in_python_and_toml(tmp_path, gemseo_dir):
     path = tmp_path / "bad.toml"
     path.write_text(f"[system]\nname='b'\nstep_size=0.01\nstop_time=1\n[fmus.m]\nfmu='{gemseo_dir / 'ramp.fmu'}'\n"
                     "solvr='cvode'\n")
-    with pytest.raises(SystemDefinitionError, match="unknown key 'solvr' in \\[fmus.m\\]; allowed: atol, fmi, fmu"):
+    with pytest.raises(SystemDefinitionError, match="unknown key 'solvr' in \\[fmus.m\\] \\(did you mean 'solver'\\?\\); allowed: atol, fmi, fmu"):
         load_system(path)
+
+
+def _stair_into_threshold(test_fmu, fmi: int, algorithm: str, **options) -> System:
+    """Stair (y steps 0.5 -> 1.0 at t = 2) drives Threshold (level = u > 0.75, x' = level)."""
+    s = System("threshold", 0.125, 3.0, algorithm=algorithm)
+    s.add_fmu("s", test_fmu("Stair", fmi), start={"terminate_time": -1.0})
+    s.add_fmu("t", test_fmu("Threshold", fmi), **options)
+    return s.connect("s.y", "t.u").record("t.x", "t.level")
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_input_step_across_an_indicator_is_a_state_event_at_the_communication_point(test_fmu, fmi):
+    """A continuous input that jumps across the threshold changes the sign of the indicator
+    z = u - threshold at the communication point t = 2 itself (Jacobi: the new input holds from
+    t = 2). The master must restart the integrator there and handle the event at t = 2, so
+    x' = level integrates to x(3) = 1 exactly: Euler integrates x' = const without error, so any
+    error is the event time's (an event found only inside the next step by bisection lands
+    ~1e-10 s late); CVode to its tolerance. Co-simulation of the same model is the reference."""
+    with Master(_stair_into_threshold(test_fmu, fmi, "jacobi")) as m:
+        cs = m.run()
+    assert cs["t.x"][-1] == 1.0
+    for solver, tol in (("euler", 1e-13), ("cvode", 1e-9)):
+        with Master(_stair_into_threshold(test_fmu, fmi, "jacobi", interface="model-exchange", solver=solver)) as m:
+            r = m.run()
+        assert abs(r["t.x"][-1] - 1.0) <= tol, (solver, r["t.x"][-1])
+        np.testing.assert_array_equal(r["t.level"], cs["t.level"])
+        stats = r.metadata["fmus"]["t"]["solver"]
+        assert stats["n_state_events"] == 1 and stats["n_input_events"] == 0, stats
+
+
+def test_gauss_seidel_feeds_the_input_step_one_communication_step_earlier(test_fmu):
+    """Gauss-Seidel sets t.u from s's output at the *end* of s's step, so the step reaches the
+    comparator on [1.875, 2]: x(3) = 1.125, the same in co-simulation and model exchange."""
+    with Master(_stair_into_threshold(test_fmu, 2, "gauss-seidel")) as m:
+        cs = m.run()
+    with Master(_stair_into_threshold(test_fmu, 2, "gauss-seidel", interface="model-exchange",
+                                      solver="euler")) as m:
+        me = m.run()
+    assert cs["t.x"][-1] == 1.125 and abs(me["t.x"][-1] - 1.125) <= 1e-13

@@ -20,6 +20,7 @@ from flexlink.cli import main
 pytest.importorskip("fmus")
 
 CASES = [(fmi, iface) for fmi in (2, 3) for iface in ("co-simulation", "model-exchange")]
+pytestmark = pytest.mark.usefixtures("both_engines")  # every test on the kernel and the Python path
 
 
 def _stair(test_fmu, fmi: int, interface: str, **start) -> System:
@@ -28,9 +29,10 @@ def _stair(test_fmu, fmi: int, interface: str, **start) -> System:
 
 
 @pytest.mark.parametrize("fmi,interface", CASES)
-def test_termination_ends_the_run_cleanly_at_the_time_reached(tmp_path, test_fmu, fmi, interface):
+def test_termination_ends_the_run_cleanly_at_the_time_reached(tmp_path, test_fmu, fmi, interface, both_engines):
     with Master(_stair(test_fmu, fmi, interface)) as m:
         r = m.run(out_dir=tmp_path / "run")
+    assert r.metadata["master"]["engine"] == both_engines
     assert r.complete and r.termination["instance"] == "s"
     assert r.termination["time"] == pytest.approx(8.8, abs=1e-9)
     assert r.time[-1] == pytest.approx(8.8, abs=1e-9) and len(r.time) == 89

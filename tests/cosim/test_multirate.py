@@ -14,6 +14,8 @@ from cosim.errors import SystemDefinitionError
 from cosim.master import Master
 from cosim.system import System
 
+pytestmark = pytest.mark.usefixtures("both_engines")  # every test on the kernel and the Python path
+
 H = 1 / 64
 N = 8
 

@@ -11,6 +11,8 @@ from cosim.master import Master
 from cosim.port import OpenLoopPort, PDPort
 from cosim.recording import load_run
 
+pytestmark = pytest.mark.usefixtures("both_engines")  # every test on the kernel and the Python path
+
 pytest.importorskip("fmus")
 
 

@@ -122,6 +122,24 @@ def test_unit_same_base_different_name_accepted(tmp_path, gemseo_dir, fmu_surger
         System("t", 0.01, 1.0).add_fmu("r", torque).add_fmu("m", gemseo_dir / "Mass_Damper.fmu").connect("r.out", "m.f").check()
 
 
+@pytest.mark.parametrize("out_unit,out_base,in_unit,in_base,ok", [
+    ("rad/s", 'rad="1" s="-1"', "1/s", 's="-1"', False),           # the radian is a base unit here
+    ("rad/s", 'rad="1" s="-1"', "rad.s-1", 'rad="1" s="-1"', True),  # same base, other name
+    ("rad2", 'rad="2"', "rad", 'rad="1"', False),                   # the exponent counts
+    ("mrad", 'rad="1" factor="0.001"', "rad", 'rad="1"', False),      # so does the factor
+])
+def test_units_with_radian_exponents(tmp_path, gemseo_dir, fmu_surgery, out_unit, out_base, in_unit, in_base, ok):
+    rewrite, set_unit = fmu_surgery
+    src = rewrite(gemseo_dir / "ramp.fmu", tmp_path / "src.fmu", xml=lambda t: set_unit(t, "out", out_unit, out_base))
+    dst = rewrite(gemseo_dir / "add.fmu", tmp_path / "dst.fmu", xml=lambda t: set_unit(t, "u1", in_unit, in_base))
+    sysdef = System("t", 0.01, 1.0).add_fmu("r", src).add_fmu("m", dst).connect("r.out", "m.u1")
+    if ok:
+        sysdef.check()
+    else:
+        with pytest.raises(SystemDefinitionError, match=f"unit mismatch, output 'r.out' is in {out_unit}"):
+            sysdef.check()
+
+
 def test_input_connected_twice(gemseo_dir):
     sysdef = _base(gemseo_dir).add_fmu("r2", gemseo_dir / "ramp.fmu").connect("r.out", "a.u1").connect("r2.out", "a.u1")
     with pytest.raises(SystemDefinitionError, match="input 'a.u1' is connected twice \\(from r.out and r2.out\\)"):

@@ -10,6 +10,8 @@ from cosim.errors import SystemDefinitionError
 from cosim.master import Master
 from cosim.port import PDPort
 
+pytestmark = pytest.mark.usefixtures("both_engines")  # every test on the kernel and the Python path
+
 pytest.importorskip("fmus")
 
 

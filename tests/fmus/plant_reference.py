@@ -10,6 +10,11 @@ with the motor angles theta as given functions of time. The motor equations use 
 coupling torques of paper 1 eq. (5) as published (typed in again here), and
 J ddtheta = tau - v dtheta - Gamma_coup (friction off: the oracle covers the smooth cases).
 
+Kelvin-Voigt link damping with time constant td (the plant's ``link_damping``): the elastic terms
+mu_i of paper 1 eq. (3) and the coupling torques G_i of eq. (5) become mu + td dmu/dt and
+G + td dG/dt; the time derivatives are taken here by sympy's chain rule on the published
+expressions (the C model writes them out by hand).
+
 The 1-DOF model is assembled from paper 2's transfer functions (9)-(10) and the motor
 (3) with python-control, not from a state-space form of the C code.
 """
@@ -76,6 +81,27 @@ def _link_accelerations():
     return f1, f2
 
 
+@functools.lru_cache(maxsize=1)
+def _damping_rates():
+    """d/dt of mu1, mu2 (paper 1 eq. (3)) and G1, G2 (eq. (5)) along the state, by sympy."""
+    t = sp.symbols("t")
+    kappa = sp.symbols("kappa", positive=True)
+    q = [sp.Function(n)(t) for n in ("phi1", "phi2", "theta1", "theta2")]
+    ph1, ph2, th1, th2 = q
+    mu1 = sp.sin(th1 - ph1) * sp.cos(th2) / sp.cos(ph2)
+    mu2 = sp.cos(ph2) * sp.sin(th2) - sp.cos(th1 - ph1) * sp.sin(ph2) * sp.cos(th2)
+    G1 = kappa * sp.sin(th1 - ph1) * sp.cos(th2) * sp.cos(ph2)
+    G2 = kappa * mu2
+    syms = sp.symbols("p1 p2 t1 t2 w1 w2 v1 v2")
+    rates = {qi.diff(t): syms[4 + i] for i, qi in enumerate(q)}
+    values = {qi: syms[i] for i, qi in enumerate(q)}
+    out = []
+    for expr in (mu1, mu2, G1, G2):
+        d = expr.diff(t).subs(rates).subs(values)
+        out.append(sp.lambdify((*syms, kappa), d, "math"))
+    return tuple(out)
+
+
 def coupling_torques(phi1, phi2, theta1, theta2, kappa):
     """Paper 1 eq. (5) (vectorised)."""
     G1 = kappa * np.sin(theta1 - phi1) * np.cos(theta2) * np.cos(phi2)
@@ -83,17 +109,26 @@ def coupling_torques(phi1, phi2, theta1, theta2, kappa):
     return G1, G2
 
 
-def rhs_2dof(p: Params2DOF, motors_locked: bool, tau=(0.0, 0.0)):
+def rhs_2dof(p: Params2DOF, motors_locked: bool, tau=(0.0, 0.0), link_damping: float = 0.0):
     """Right-hand side of the 8-state model, state (phi1, phi2, dphi1, dphi2, th1, th2, dth1, dth2)."""
     f1, f2 = _link_accelerations()
+    dmu1, dmu2, dG1, dG2 = _damping_rates()
+    td = float(link_damping)
 
     def f(t, y):
         ph1, ph2, w1, w2, th1, th2, dth1, dth2 = y
         a1 = f1(ph1, ph2, w1, w2, th1, th2, p.m_t, p.l, p.g, p.kappa)
         a2 = f2(ph1, ph2, w1, w2, th1, th2, p.m_t, p.l, p.g, p.kappa)
+        args = (ph1, ph2, th1, th2, w1, w2, 0.0 if motors_locked else dth1, 0.0 if motors_locked else dth2, p.kappa)
+        if td:
+            a1 += p.Ka * td * dmu1(*args)
+            a2 += p.Ka * td * dmu2(*args)
         if motors_locked:
             return [w1, w2, a1, a2, 0.0, 0.0, 0.0, 0.0]
         G1, G2 = coupling_torques(ph1, ph2, th1, th2, p.kappa)
+        if td:
+            G1 += td * dG1(*args)
+            G2 += td * dG2(*args)
         b1 = (tau[0] - p.v1 * dth1 - G1) / p.J1
         b2 = (tau[1] - p.v2 * dth2 - G2) / p.J2
         return [w1, w2, a1, a2, dth1, dth2, b1, b2]
@@ -101,10 +136,11 @@ def rhs_2dof(p: Params2DOF, motors_locked: bool, tau=(0.0, 0.0)):
     return f
 
 
-def simulate_2dof(p: Params2DOF, y0, t_eval, motors_locked: bool, tau=(0.0, 0.0)) -> np.ndarray:
+def simulate_2dof(p: Params2DOF, y0, t_eval, motors_locked: bool, tau=(0.0, 0.0),
+                  link_damping: float = 0.0) -> np.ndarray:
     """Reference solution (DOP853, rtol 1e-11, atol 1e-13); returns array (len(t_eval), 8)."""
     sol = solve_ivp(
-        rhs_2dof(p, motors_locked, tau),
+        rhs_2dof(p, motors_locked, tau, link_damping),
         (float(t_eval[0]), float(t_eval[-1])),
         np.asarray(y0, dtype=float),
         method="DOP853",

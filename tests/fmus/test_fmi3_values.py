@@ -129,6 +129,17 @@ def test_enumeration_string_and_binary_limits(all_types: Slave) -> None:
     assert "AllTypes.blob is 65 bytes long: expected at most 64 bytes (max_size)" in all_types.log_text()
 
 
+@pytest.mark.parametrize("n_values", [0, 2], ids=["fewer", "more"])
+def test_binary_value_count_must_equal_the_reference_count(all_types: Slave, n_values: int) -> None:
+    """Binary variables are scalars: nValues == nValueReferences, neither fewer nor more."""
+    all_types.enter_initialization()
+    all_types.exit_initialization()
+    with pytest.raises(FMICallException):
+        all_types.raw.getBinary([vr(all_types, "blob")], nValues=n_values)
+    assert f"fmi3GetBinary: nValues = {n_values} but nValueReferences = 1: expected equal counts" in \
+        all_types.log_text()
+
+
 def test_array_sizes_are_checked(all_types: Slave) -> None:
     all_types.enter_initialization()
     all_types.exit_initialization()

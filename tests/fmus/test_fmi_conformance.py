@@ -405,3 +405,38 @@ def test_unknown_log_category_is_an_error(probe: Slave) -> None:
     with pytest.raises(FMICallException):
         status_call(probe.raw.component, True, 1, categories)
     assert "unknown log category 'logNonsense'" in probe.log_text()
+
+
+@_with_slave()
+def test_fmu_state_restores_the_stop_time_and_every_field(slave: Slave) -> None:
+    """A state saved under one experiment (stop time 1 s, at t = 0.5 s) and restored into the same
+    instance re-set up with another experiment (stop time 10 s, at t = 0.2 s) brings back the
+    time, the stop time, the mode and every value: the saved and the restored instance then agree on
+    every output and on which steps are legal."""
+    h = _step_size(slave)
+    slave.instantiate()
+    slave.enter_initialization(0.0, stop=1.0)
+    slave.exit_initialization()
+    n = int(round(0.5 / h))
+    _run(slave, n)
+    t_saved = n * h
+    state = slave.get_state()
+    expected = _bits(slave.read_all())
+    data = slave.serialize(state)
+    slave.reset()
+    slave.enter_initialization(0.0, stop=10.0)
+    slave.exit_initialization()
+    _run(slave, int(round(0.2 / h)))
+    slave.set_state(state)
+    assert _bits(slave.read_all()) == expected               # every value
+    assert slave.serialize(slave.get_state()) == data        # every field of the saved state, bit for bit
+    with pytest.raises(FMICallException):
+        slave.step(t_saved, 1.0 - t_saved + 10 * h)          # the restored stop time (1 s) forbids it
+    slave.reset()
+    slave.enter_initialization(0.0, stop=10.0)
+    slave.exit_initialization()
+    slave.set_state(slave.deserialize(data))
+    slave.step(t_saved, h)                                    # the restored time: t_saved is legal ...
+    with pytest.raises(FMICallException):
+        slave.step(0.2, h)                                    # ... the other experiment's time is not
+    slave.free_state(state)

@@ -91,8 +91,7 @@ def test_libcosimpy_runs_the_fmu(model: str, fmi: int, built_fmu) -> None:
 
 
 @pytest.mark.parametrize("model, fmi", MODEL_FMI)
-def test_ecospy_runs_the_fmu(model: str, fmi: int, built_fmu) -> None:
-    pytest.importorskip("ecospy")
+def test_ecospy_runs_the_fmu(model: str, fmi: int, built_fmu, ecospy_module) -> None:
     fmu = built_fmu(model, fmi)
     step, outputs = _outputs(fmu)
     result = _run(ECOS_SCRIPT, str(fmu), repr(step), str(N_STEPS), json.dumps([name for name, _ in outputs]))
@@ -100,7 +99,7 @@ def test_ecospy_runs_the_fmu(model: str, fmi: int, built_fmu) -> None:
     assert all(math.isfinite(x) for x in result["values"])
 
 
-def test_passthrough_values_agree_across_masters(built_fmu) -> None:
+def test_passthrough_values_agree_across_masters(built_fmu, ecospy_module) -> None:
     """The same FMU gives the same output in fmpy, libcosimpy and ecospy (u = 0.625 -> y = u)."""
     from fmu_harness import Slave
 

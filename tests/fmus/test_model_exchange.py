@@ -20,8 +20,9 @@ FMI = [pytest.param(2, id="fmi2"), pytest.param(3, id="fmi3")]
 G, H0, E, V_MIN = 9.81, 1.0, 0.7, 0.1
 #: Every test model and the FMI versions it builds for.
 TEST_MODELS = [("BouncingBall", 2), ("BouncingBall", 3), ("Stair", 2), ("Stair", 3), ("StateSpace", 3),
-               ("AllTypes", 3), ("Cosine", 2), ("Cosine", 3), ("Gain", 2), ("Gain", 3)]
-ME_MODELS = [(m, v) for m, v in TEST_MODELS if m in ("BouncingBall", "Stair", "StateSpace")]
+               ("AllTypes", 3), ("Cosine", 2), ("Cosine", 3), ("Gain", 2), ("Gain", 3),
+               ("Threshold", 2), ("Threshold", 3)]
+ME_MODELS = [(m, v) for m, v in TEST_MODELS if m in ("BouncingBall", "Stair", "StateSpace", "Threshold")]
 
 
 def analytic_impacts() -> list[float]:

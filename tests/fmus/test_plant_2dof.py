@@ -57,6 +57,24 @@ def test_free_oscillation_matches_solve_ivp(fmi: int, locked: bool) -> None:
     assert np.ptp(out["phi2"]) > 0.1
 
 
+@pytest.mark.parametrize("locked", [True, False], ids=["motors_locked", "motors_free"])
+def test_link_damping_matches_solve_ivp(fmi: int, locked: bool) -> None:
+    """Kelvin-Voigt damping: the FMU against the oracle whose damping rates sympy differentiates;
+    every chain-rule term matters (all four angles and their rates move)."""
+    td = 0.02
+    start = {"theta1_0": 0.2, "theta2_0": 0.3, "phi1_0": 0.1, "phi2_0": 0.15}
+    params = dict(NO_FRICTION, start_at_equilibrium=False, motors_locked=locked, link_damping=td, **start)
+    with PlantRunner(fmus.path(MODEL, fmi=fmi), params, fmi=fmi) as r:
+        out = r.run(600, H, STATE)  # 1.2 s: free motors let the link fall towards the vertical later
+        p = fmu_params(r)
+    y0 = [start["phi1_0"], start["phi2_0"], 0.0, 0.0, start["theta1_0"], start["theta2_0"], 0.0, 0.0]
+    ref = simulate_2dof(p, y0, out["time"], motors_locked=locked, link_damping=td)
+    deviation = max(np.max(np.abs(out[name] - ref[:, STATE.index(name)])) for name in STATE)
+    assert deviation < 1e-5, f"max state deviation from solve_ivp {deviation:.3g}"
+    undamped = simulate_2dof(p, y0, out["time"], motors_locked=locked)
+    assert np.max(np.abs(undamped[:, 1] - ref[:, 1])) > 1e-3  # the damping changes the motion
+
+
 def test_small_oscillation_frequency_eq45() -> None:
     with PlantRunner(fmus.path(MODEL, fmi=2), {}, fmi=2) as probe:
         p = fmu_params(probe)

@@ -19,7 +19,8 @@ from fmu_harness import FMICallException, Slave
 
 TEST_MODELS_DIR = Path(__file__).resolve().parents[1] / "fmu_models"
 TEST_MODELS = [("BouncingBall", 2), ("BouncingBall", 3), ("Stair", 2), ("Stair", 3), ("StateSpace", 3),
-               ("AllTypes", 3), ("Cosine", 2), ("Cosine", 3), ("Gain", 2), ("Gain", 3)]
+               ("AllTypes", 3), ("Cosine", 2), ("Cosine", 3), ("Gain", 2), ("Gain", 3),
+               ("Threshold", 2), ("Threshold", 3)]
 
 HEAD = textwrap.dedent('''
     [model]
