@@ -4,7 +4,11 @@ Examples
 --------
 ``flexlink design foc`` (paper 1 (56) from phi_m = 70 deg, w_c = 20 rad/s), ``flexlink design ioc59
 --json``, ``flexlink design dalpha --plot out/`` (paper 2 (70) and the quadratic-stability region),
-``flexlink design inner-loop --inertia 1.85e-3 --viscous 28.5e-3``.
+``flexlink design inner-loop --inertia 1.85e-3 --viscous 28.5e-3``, ``flexlink design foc --realisation
+oustaloup --band 0.1 3000 --order 9 --json`` (the discretisation errors and DC gains are in
+``discretisation``), ``flexlink design inner-loop --dead-zone auto`` (the friction limit cycle of both
+motors predicted by the describing function, the dead zone and gain scale of the remedy, the static
+error bound: `controller.design.friction_cycle`).
 """
 
 from __future__ import annotations
@@ -45,6 +49,12 @@ def register(subparsers: Any) -> None:
     p.add_argument("--realisation", default="invfreqs",
                    choices=("invfreqs", "oustaloup", "refined-oustaloup", "paper-eq66"),
                    help="integer-order realisation of the FOC (invfreqs)")
+    p.add_argument("--band", type=float, nargs=2, default=None, metavar=("LO", "HI"),
+                   help="FOC: band of interest of the realisation [rad/s] (default 1 300, (66))")
+    p.add_argument("--order", type=int, default=None, metavar="N",
+                   help="FOC: order of the realisation of s^(alpha-1) (invfreqs 3, oustaloup 7, refined-oustaloup 9)")
+    p.add_argument("--sample-time", type=float, default=None, metavar="TS",
+                   help="sampling period of the discretisation / the remedy [s] (paper 1: 0.002)")
     p.add_argument("--w0", type=float, default=None, help="paper 2: link frequency [rad/s] (Table 1: 14.95)")
     p.add_argument("--alpha-decimals", type=int, default=None,
                    help="paper 2: round alpha before computing k_f (the paper used 1)")
@@ -52,6 +62,15 @@ def register(subparsers: Any) -> None:
     p.add_argument("--viscous", type=float, default=30.4e-3, help="inner loop: viscous friction v [N m s] (30.4e-3)")
     p.add_argument("--torque-gain", type=float, default=0.3, help="inner loop: n K_m [N m/V] (0.3)")
     p.add_argument("--pole", type=float, default=-60.0, help="inner loop: pole p [rad/s] (-60)")
+    p.add_argument("--dead-zone", default=None, metavar="auto|off|RAD",
+                   help="inner loop: friction remedy of paper 1 Sec. VI-G for both motors of Table I -- the "
+                        "describing-function prediction of the friction limit cycle with and without it, the dead "
+                        "zone and gain scale ('auto': designed) and the static error bound")
+    p.add_argument("--gain-scale", type=float, default=None, help="inner loop with --dead-zone: fixed gain scale")
+    p.add_argument("--law", default="foc", help="inner loop with --dead-zone: the 2-DOF law whose outer loop "
+                                                "carries the gauge noise to the motors (foc)")
+    p.add_argument("--noise-sigma", type=float, default=None, metavar="RAD",
+                   help="inner loop with --dead-zone: gauge noise sigma the remedy is designed for (5e-4)")
     p.add_argument("--no-region", action="store_true", help="paper 2: skip the quadratic-stability region grid")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--plot", type=Path, default=None, metavar="DIR", help="write Bode/Nyquist/sensitivity PNGs")
@@ -131,6 +150,33 @@ def _plots_force(name: str, design: Any, region: Any, outdir: Path) -> list[str]
     return files
 
 
+def _remedy_report(args: argparse.Namespace) -> dict[str, Any]:
+    """``friction_remedy`` of ``flexlink design inner-loop --dead-zone ...`` (both motors of Table I)."""
+    from controller.deployment import remedy_summary
+    from controller.registry import remedy
+
+    text = str(args.dead_zone).strip().lower()
+    if text in ("auto", "off"):
+        dz: Any = text
+    else:
+        try:
+            dz = float(text)
+        except ValueError:
+            raise DesignError(f"--dead-zone {args.dead_zone!r}: give auto, off or a width in rad") from None
+    kw: dict[str, Any] = {"dead_zone": dz, "p": args.pole}
+    if args.gain_scale is not None:
+        kw["gain_scale"] = args.gain_scale
+    if args.noise_sigma is not None:
+        kw["dead_zone_noise"] = args.noise_sigma
+    designs = remedy(args.law, sample_time=0.002 if args.sample_time is None else args.sample_time, **kw)
+    out = remedy_summary(designs)
+    out["law"] = args.law
+    out["note"] = ("limit cycle: describing function of the PID's integrator with the Coulomb-friction / "
+                   "encoder-quantisation relay at the symmetric level g Q/2; worst_with_remedy: at the worst "
+                   "level g Q; static_error_bound = dead_zone/g + Q [rad]")
+    return out
+
+
 def run_design(args: argparse.Namespace) -> int:
     """Handler of ``flexlink design``."""
     from controller.analysis.design_report import force_report, inner_report, outer_report
@@ -142,10 +188,14 @@ def run_design(args: argparse.Namespace) -> int:
     region = None
     design: Any = None
     if name in PAPER1_NAMES:
+        from controller.design.outer import DEFAULT_BAND
+
         design = design_outer(name, phi_m_deg=70.0 if args.phi_m is None else args.phi_m,
                               w_c=20.0 if args.wc is None else args.wc, eps=args.eps, rho=args.rho,
-                              phi20=args.phi20, realisation=args.realisation)
-        report = outer_report(design)
+                              phi20=args.phi20, realisation=args.realisation,
+                              realisation_band=DEFAULT_BAND if args.band is None else tuple(args.band),
+                              realisation_order=args.order)
+        report = outer_report(design, sample_time=0.002 if args.sample_time is None else args.sample_time)
     elif name in PAPER2_NAMES:
         kw = dict(w_c0=30.0 if args.wc is None else args.wc, phi_m_deg=60.0 if args.phi_m is None else args.phi_m,
                   mu=args.rho, eps=args.eps, w0=args.w0)
@@ -158,6 +208,8 @@ def run_design(args: argparse.Namespace) -> int:
         if args.pole >= 0:
             raise DesignError(f"--pole {args.pole}: the inner-loop pole must be negative (e.g. --pole -60)")
         report = inner_report(design_inner_loop(args.inertia, args.viscous, args.torque_gain, args.pole))
+        if args.dead_zone is not None:
+            report["friction_remedy"] = _remedy_report(args)
     if args.plot is not None and design is not None:
         args.plot.mkdir(parents=True, exist_ok=True)
         files = (_plots_outer(design, args.plot) if name in PAPER1_NAMES

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from controller.analysis.frequency import LoopMargins, loop_margins, slow_loop
-from controller.analysis.realisation_report import discretisation_report, grunwald_report, realisation_report
+from controller.analysis.realisation_report import grunwald_report, realisation_report
 from controller.analysis.sensitivity import low_frequency_slope
 from controller.analysis.stability import linear_eps_bound, xi_eigenvalues
 from controller.analysis.switching import (QuadraticStabilityRegion, closed_loop_stable, quadratic_stability_region,
@@ -17,7 +17,6 @@ from controller.design.force import PAPER2_TABLE3, DalphaDesign, PDEquivalent
 from controller.design.inner_loop import InnerLoopDesign
 from controller.design.outer import OuterDesign
 from controller.errors import AnalysisError
-from controller.fractional.discretisation import discretise
 
 
 def _margins(m: LoopMargins) -> dict[str, Any]:
@@ -28,7 +27,14 @@ def _margins(m: LoopMargins) -> dict[str, Any]:
 
 
 def outer_report(design: OuterDesign, sample_time: float = 2e-3) -> dict[str, Any]:
-    """Margins with/without fast dynamics (Table III), sensitivity slope, Xi, eps bound, realisation errors."""
+    """Margins with/without fast dynamics (Table III), sensitivity slope, Xi, eps bound, realisation errors.
+
+    ``discretisation``: the deployed cascade (`controller.deployment.realise_outer`: Tustin with the
+    warping correction of `controller.fractional.warp_correction`) against the continuous
+    realisation: ``max_magnitude_error_db`` / ``max_phase_error_deg`` from 0.01 rad/s to 0.8 x Nyquist
+    (the enforced band), both DC gains, the gain at Nyquist relative to the continuous one, and whether
+    `controller.registry.make_law` accepts it (``accepted``, ``refusal``).
+    """
     w_res = math.sqrt(design.w2)
     rep: dict[str, Any] = {"design": design.summary()}
     for label, c in (("ideal", design.c_prime_ideal), ("realised", design.c_prime)):
@@ -43,12 +49,27 @@ def outer_report(design: OuterDesign, sample_time: float = 2e-3) -> dict[str, An
     if design.name == "foc":
         rep["realisation_report"] = realisation_report(design.c_prime_ideal, design.c_prime, design.w2,
                                                        design.eps, sample_time=sample_time).as_dict()
-    proper = design.realisable(sample_time / 10.0) if design.name == "ioc57" else design.c_prime
-    disc = discretise(proper, sample_time, "tustin", prewarp=design.w_c)
-    rep["discretisation"] = {"sample_time": sample_time, "method": "tustin", "prewarp": design.w_c,
-                             **discretisation_report(proper, disc).as_dict()}
+    from controller.deployment import realise_outer
+    from controller.errors import RealisationError
+    from controller.fractional.discretisation import (BOUND_DB, BOUND_DEG, NYQUIST_GAIN_LIMIT,
+                                                      check_discretisation, zpk_response)
+
+    tau = sample_time if design.name == "ioc57" else None
+    realised = realise_outer(design, sample_time, tau_d=tau, check=False)
+    refusal = ""
+    try:
+        scale = abs(complex(zpk_response(realised.zpk, np.array([1j * design.w_c]))[0]))
+        check_discretisation(realised.errors, scale, f"{design.name} at Ts = {sample_time:g} s")
+    except RealisationError as exc:
+        refusal = str(exc)
+    rep["discretisation"] = {"sample_time": sample_time,
+                             "structure": f"cascade of {len(realised.discrete.sos)} sections, "
+                                          f"{realised.discrete.order} states",
+                             "bounds": {"magnitude_db": BOUND_DB, "phase_deg": BOUND_DEG,
+                                        "nyquist_gain_ratio": NYQUIST_GAIN_LIMIT},
+                             **realised.errors.as_dict(), "accepted": not refusal, "refusal": refusal}
     if design.name == "ioc57":
-        rep["discretisation"]["note"] = f"ideal derivative realised as K s/(1 + {sample_time / 10.0:g} s)"
+        rep["discretisation"]["note"] = f"ideal derivative realised as K s/(1 + {sample_time:g} s) (tau_d = Ts)"
     return rep
 
 
@@ -100,7 +121,10 @@ def force_report(design: DalphaDesign | PDEquivalent, *, region: bool = True, sa
 
 
 def inner_report(design: InnerLoopDesign) -> dict[str, Any]:
-    """The PID coefficients and the check that the computed closed loop is ``1/(1+eps s)^2``."""
+    """The PID coefficients and the check that the computed closed loop is ``1/(1+eps s)^2``.
+
+    The friction remedy (``--dead-zone``) is reported by `controller.cli` from `controller.registry.remedy`.
+    """
     cl = design.closed_loop()
     num = np.asarray(cl.num[0][0], dtype=float)
     den = np.asarray(cl.den[0][0], dtype=float)

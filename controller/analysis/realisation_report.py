@@ -118,17 +118,23 @@ class DiscretisationReport:
         return asdict(self)
 
 
-def discretisation_report(c_cont: control.TransferFunction, c_disc: control.TransferFunction,
-                          nyquist_fraction: float = 1.0 / 3.0, n: int = 2000) -> DiscretisationReport:
-    """Frequency-response error of a discretisation up to ``nyquist_fraction * pi / Ts``."""
+def discretisation_report(c_cont: Any, c_disc: Any, nyquist_fraction: float = 1.0 / 3.0,
+                          n: int = 2000) -> DiscretisationReport:
+    """Frequency-response error of a discretisation up to ``nyquist_fraction * pi / Ts``.
+
+    ``c_cont``: a continuous transfer function or ``(zeros, poles, gain)``; ``c_disc``: a
+    `controller.fractional.discretisation.DiscreteController` (or a discrete transfer function of low
+    order). The full report of a deployed controller is
+    `controller.fractional.discretisation.discretisation_errors`.
+    """
+    from controller.fractional.discretisation import as_zpk, zpk_response
+
     ts = float(c_disc.dt)
     w_max = nyquist_fraction * math.pi / ts
     w = np.logspace(math.log10(w_max) - 3.0, math.log10(w_max), n)
-    hc = response_of(c_cont)(1j * w)
-    num = np.asarray(c_disc.num[0][0], dtype=float)
-    den = np.asarray(c_disc.den[0][0], dtype=float)
+    hc = zpk_response(as_zpk(c_cont), 1j * w)
     z = np.exp(1j * w * ts)
-    hd = np.polyval(num, z) / np.polyval(den, z)
+    hd = np.asarray(c_disc(z), dtype=complex)
     ratio = hd / hc
     return DiscretisationReport(w_max=w_max, max_magnitude_error_db=float(np.max(np.abs(20 * np.log10(np.abs(ratio))))),
                                 max_phase_error_deg=float(np.max(np.abs(np.degrees(np.angle(ratio))))))

@@ -34,7 +34,13 @@ itself (for ``ioc57`` the improper ideal ``K s``: see `OuterDesign.realisable`),
 ``s^(alpha - n)``: ``"invfreqs"`` (third-order least-squares fit over [1, 300] rad/s as in (66)-(67),
 weighted around ``w_c``),
 ``"oustaloup"`` or ``"refined-oustaloup"`` (band extended one decade each side, 7 zero/pole pairs),
-or ``"paper-eq66"`` (the published (66), meaningful for alpha - n = 0.44 only).
+or ``"paper-eq66"`` (the published (66), meaningful for alpha - n = 0.44 only). ``realisation_band``
+(default [1, 300] rad/s, (66)) and ``realisation_order`` (the order of ``R(s)``: invfreqs 3, Oustaloup
+``2 n + 1`` = 7, refined Oustaloup ``2 n + 3`` = 9, paper-eq66 3 only) select the band and the order.
+
+``OuterDesign.zpk`` keeps ``c_prime`` as zeros, poles and gain, the factors the design builds it from,
+so that the discretisation (`controller.fractional.discretise`) never factors a 9th or 11th-order
+polynomial.
 """
 
 from __future__ import annotations
@@ -50,8 +56,8 @@ import numpy as np
 
 from controller.design.attitude import PAPER1_EQ55, AttitudeRobot
 from controller.errors import DesignError
-from controller.fractional.approximation import (PAPER1_EQ66, fit_fractional_power, oustaloup,
-                                                 refined_oustaloup)
+from controller.fractional.approximation import (PAPER1_EQ66, fit_fractional_power, oustaloup_zpk,
+                                                 refined_oustaloup_zpk)
 
 logger = logging.getLogger(__name__)
 
@@ -59,6 +65,12 @@ logger = logging.getLogger(__name__)
 OUTER_NAMES: tuple[str, ...] = ("foc", "ioc57", "ioc58", "ioc59", "pd65")
 #: Integer-order realisations of the FOC.
 REALISATIONS: tuple[str, ...] = ("invfreqs", "oustaloup", "refined-oustaloup", "paper-eq66")
+#: Default order of ``R(s)`` per realisation (invfreqs: (66)'s third order; Oustaloup n = 3).
+DEFAULT_ORDERS: dict[str, int] = {"invfreqs": 3, "oustaloup": 7, "refined-oustaloup": 9, "paper-eq66": 3}
+#: Default band of interest of the realisation [rad/s] ((66): [1, 300]).
+DEFAULT_BAND: tuple[float, float] = (1.0, 300.0)
+
+Zpk = tuple[np.ndarray, np.ndarray, float]
 
 
 @dataclass(frozen=True)
@@ -89,6 +101,12 @@ class OuterDesign:
         How ``c_prime`` was obtained.
     notes : tuple of str
         Caveats of this design (e.g. the improper ideal derivative).
+    zpk : tuple
+        ``c_prime`` as ``(zeros, poles, gain)``, from the factors it is built of.
+    realisation_band : tuple of float
+        Band of interest of the FOC realisation [rad/s].
+    realisation_order : int
+        Order of the integer approximation ``R(s)`` of ``s^(alpha - floor(alpha))`` (0: none).
     """
 
     name: str
@@ -102,6 +120,9 @@ class OuterDesign:
     phi20: float = 0.0
     realisation: str = "exact"
     notes: tuple[str, ...] = ()
+    zpk: Zpk | None = field(default=None, repr=False, compare=False)
+    realisation_band: tuple[float, float] = DEFAULT_BAND
+    realisation_order: int = 0
 
     def c_full(self) -> control.TransferFunction:
         """``C(s) = C'(s) + omega^2(phi20*)`` (46), from ``phi - phi*`` to ``v``."""
@@ -120,18 +141,32 @@ class OuterDesign:
         """
         if not tau > 0.0:
             raise DesignError(f"realisable: tau = {tau} must be positive")
-        num = self.c_prime.num[0][0]
-        den = self.c_prime.den[0][0]
-        excess = len(np.trim_zeros(num, "f")) - len(np.trim_zeros(den, "f"))
+        excess = self._excess()
         if excess <= 0:
             return self.c_prime
         return self.c_prime * control.tf([1.0], [tau, 1.0]) ** excess
+
+    def realisable_zpk(self, tau: float) -> Zpk:
+        """`realisable` as ``(zeros, poles, gain)``: ``excess`` poles at ``-1/tau`` added to `zpk`."""
+        if not tau > 0.0:
+            raise DesignError(f"realisable: tau = {tau} must be positive")
+        z, p, k = self.zpk if self.zpk is not None else _zpk_of(self.c_prime)
+        excess = self._excess()
+        if excess <= 0:
+            return z, p, k
+        return z, np.concatenate([p, np.full(excess, -1.0 / tau, dtype=complex)]), k / tau**excess
+
+    def _excess(self) -> int:
+        num = self.c_prime.num[0][0]
+        den = self.c_prime.den[0][0]
+        return len(np.trim_zeros(num, "f")) - len(np.trim_zeros(den, "f"))
 
     def summary(self) -> dict[str, Any]:
         """Plain-data summary (for printing and JSON)."""
         return {"name": self.name, "params": dict(self.params), "w2": self.w2, "w_c": self.w_c,
                 "phi_m_deg": self.phi_m_deg, "eps": self.eps, "phi20": self.phi20,
                 "realisation": self.realisation, "notes": list(self.notes),
+                "realisation_band": list(self.realisation_band), "realisation_order": self.realisation_order,
                 "c_prime_num": [float(x) for x in self.c_prime.num[0][0]],
                 "c_prime_den": [float(x) for x in self.c_prime.den[0][0]]}
 
@@ -143,31 +178,78 @@ def _target(w_c: float, phi_m: float, w2: float, eps: float) -> tuple[float, flo
     return mag, phase
 
 
+def _zpk_of(tf: control.TransferFunction) -> Zpk:
+    num = np.trim_zeros(np.asarray(tf.num[0][0], dtype=float), "f")
+    den = np.trim_zeros(np.asarray(tf.den[0][0], dtype=float), "f")
+    return np.roots(num).astype(complex), np.roots(den).astype(complex), float(num[0] / den[0])
+
+
+def _tf_of(zpk: Zpk) -> control.TransferFunction:
+    z, p, k = zpk
+    return control.tf(k * np.real(np.poly(z)) if len(z) else [k], np.real(np.poly(p)) if len(p) else [1.0])
+
+
+def checked_realisation_order(realisation: str, order: int | None) -> int:
+    """The order of ``R(s)`` for ``realisation`` (default `DEFAULT_ORDERS`), checked.
+
+    Raises
+    ------
+    DesignError
+        An order the realisation cannot have (even Oustaloup orders, refined below 3, paper-eq66 not 3).
+    """
+    if realisation not in REALISATIONS:
+        raise DesignError(f"unknown realisation {realisation!r}: choose one of {', '.join(REALISATIONS)}")
+    if order is None:
+        return DEFAULT_ORDERS[realisation]
+    if isinstance(order, bool) or not float(order).is_integer() or int(order) < 1:
+        raise DesignError(f"realisation_order = {order!r} must be a positive integer")
+    order = int(order)
+    if realisation == "oustaloup" and order % 2 == 0:
+        raise DesignError(f"realisation_order = {order}: Oustaloup's filter has 2 n + 1 zero/pole pairs (an odd "
+                          f"order: {order - 1} or {order + 1})")
+    if realisation == "refined-oustaloup" and (order % 2 == 0 or order < 3):
+        raise DesignError(f"realisation_order = {order}: the refined Oustaloup filter has order 2 n + 3 (odd, >= 3)")
+    if realisation == "paper-eq66" and order != 3:
+        raise DesignError(f"realisation_order = {order}: paper-eq66 is the published third-order (66)")
+    return order
+
+
+def _check_realisation_band(band: Any) -> tuple[float, float]:
+    try:
+        lo, hi = (float(x) for x in band)
+    except (TypeError, ValueError):
+        raise DesignError(f"realisation_band = {band!r}: give two frequencies [lo, hi] in rad/s") from None
+    if not (0.0 < lo < hi and math.isfinite(hi)):
+        raise DesignError(f"realisation_band = [{lo}, {hi}] rad/s must satisfy 0 < lo < hi")
+    return lo, hi
+
+
 def _realise_power(frac: float, realisation: str, band: tuple[float, float], w_c: float,
-                   fit_order: int) -> control.TransferFunction:
-    """Integer-order approximation of ``s^frac`` (``0 <= frac < 1``)."""
+                   order: int) -> Zpk:
+    """Integer-order approximation of ``s^frac`` (``0 <= frac < 1``) as ``(zeros, poles, gain)``."""
     if frac < 1e-12:
-        return control.tf([1.0], [1.0])
+        return np.zeros(0, complex), np.zeros(0, complex), 1.0
     lo, hi = band
     if realisation == "invfreqs":
         # weighted around the crossover (peak weight 10): pm error 0.4 deg instead of 1.0 deg unweighted
-        return fit_fractional_power(frac, lo, hi, fit_order, w_c=w_c)
+        return _zpk_of(fit_fractional_power(frac, lo, hi, order, w_c=w_c))
     if realisation == "oustaloup":
-        return oustaloup(frac, lo / 10.0, hi * 10.0, 3)
+        return oustaloup_zpk(frac, lo / 10.0, hi * 10.0, (order - 1) // 2)
     if realisation == "refined-oustaloup":
-        return refined_oustaloup(frac, lo / 10.0, hi * 10.0, 3)
+        return refined_oustaloup_zpk(frac, lo / 10.0, hi * 10.0, (order - 3) // 2)
     if realisation == "paper-eq66":
         if abs(frac - 0.44) > 0.005:
             raise DesignError(f"realisation 'paper-eq66' approximates s^0.44, but this design needs "
                               f"s^{frac:.4f}: use 'invfreqs', 'oustaloup' or 'refined-oustaloup'")
-        return PAPER1_EQ66
+        return _zpk_of(PAPER1_EQ66)
     raise DesignError(f"unknown realisation {realisation!r}: choose one of {', '.join(REALISATIONS)}")
 
 
 def design_outer(name: str, *, phi_m_deg: float = 70.0, w_c: float = 20.0, eps: float = 1.0 / 60.0,
                  rho: float = 0.01, w2: float | None = None, phi20: float = 0.0,
                  robot: AttitudeRobot | None = None, realisation: str = "invfreqs",
-                 realisation_band: tuple[float, float] = (1.0, 300.0), fit_order: int = 3) -> OuterDesign:
+                 realisation_band: tuple[float, float] = DEFAULT_BAND, fit_order: int | None = None,
+                 realisation_order: int | None = None) -> OuterDesign:
     """Tune an outer-loop controller of paper 1 for ``L(j w_c) = -exp(j phi_m)`` with (52).
 
     Parameters
@@ -191,9 +273,12 @@ def design_outer(name: str, *, phi_m_deg: float = 70.0, w_c: float = 20.0, eps: 
     realisation : str, optional
         FOC realisation (`REALISATIONS`); ignored by the integer controllers.
     realisation_band : tuple of float, optional
-        Band of interest of the FOC realisation [rad/s] ((66): [1, 300]).
+        Band of interest of the FOC realisation [rad/s] ((66): [1, 300]; the Oustaloup filters are
+        spread one decade beyond it on each side).
     fit_order : int, optional
-        Order of the ``invfreqs`` fit ((66): 3).
+        Former name of ``realisation_order`` (kept for callers of the ``invfreqs`` fit).
+    realisation_order : int, optional
+        Order of ``R(s)`` (`DEFAULT_ORDERS`; see `checked_realisation_order`).
 
     Returns
     -------
@@ -217,6 +302,8 @@ def design_outer(name: str, *, phi_m_deg: float = 70.0, w_c: float = 20.0, eps: 
         raise DesignError(
             f"{name}: w_c = {w_c} rad/s is not above the resonance omega = {w_res:.3f} rad/s; the loop (52) "
             f"is only stabilised with a crossover above the resonance (Fig. 4): choose w_c > {w_res:.2f}")
+    band = _check_realisation_band(realisation_band)
+    order_used = 0
     phi_m = math.radians(phi_m_deg)
     mag, phase = _target(w_c, phi_m, w2, eps)
     a_rho = math.atan(rho * w_c)
@@ -238,9 +325,16 @@ def design_outer(name: str, *, phi_m_deg: float = 70.0, w_c: float = 20.0, eps: 
             return K * s**alpha / (1.0 + rho * s) ** beta
 
         n_int = math.floor(alpha)
-        approx = _realise_power(alpha - n_int, realisation, realisation_band, w_c, fit_order)
-        base = control.tf([K] + [0.0] * n_int, np.polynomial.polynomial.polypow([1.0, rho], int(beta))[::-1])
-        c_prime = base * approx
+        order_used = checked_realisation_order(realisation, realisation_order if realisation_order is not None
+                                       else fit_order)
+        az, ap, ak = _realise_power(alpha - n_int, realisation, band, w_c, order_used)
+        if alpha - n_int < 1e-12:
+            order_used = 0
+        # K s^n / (1 + rho s)^beta = (K / rho^beta) s^n / (s + 1/rho)^beta
+        zpk = (np.concatenate([np.zeros(n_int, complex), az]),
+               np.concatenate([np.full(int(beta), -1.0 / rho, complex) if rho > 0 else np.zeros(0, complex), ap]),
+               float(K / rho**beta * ak) if rho > 0 else float(K * ak))
+        c_prime = _tf_of(zpk)
     elif name in ("ioc57", "ioc58"):
         beta = 0.0 if name == "ioc57" else 2.0
         r = 0.0 if name == "ioc57" else rho
@@ -301,7 +395,10 @@ def design_outer(name: str, *, phi_m_deg: float = 70.0, w_c: float = 20.0, eps: 
 
         c_prime = control.tf([Kv, Kp], [rho**2, 2.0 * rho, 1.0])
 
+    if name != "foc":
+        zpk = _zpk_of(c_prime) if name != "ioc57" else (np.zeros(1, complex), np.zeros(0, complex), float(K))
     design = OuterDesign(name=name, params=params, w2=w2, c_prime_ideal=ideal, c_prime=c_prime, w_c=w_c,
-                         phi_m_deg=phi_m_deg, eps=eps, phi20=phi20, realisation=realisation_used, notes=tuple(notes))
+                         phi_m_deg=phi_m_deg, eps=eps, phi20=phi20, realisation=realisation_used, notes=tuple(notes),
+                         zpk=zpk, realisation_band=band, realisation_order=order_used)
     logger.debug("designed %s: %s", name, params)
     return design

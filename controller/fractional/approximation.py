@@ -47,6 +47,18 @@ def _check_band(alpha: float, w_lo: float, w_hi: float) -> None:
         raise RealisationError(f"frequency band [{w_lo}, {w_hi}] rad/s must satisfy 0 < w_lo < w_hi")
 
 
+def oustaloup_zpk(alpha: float, w_lo: float, w_hi: float, n: int = 4) -> tuple[np.ndarray, np.ndarray, float]:
+    """Zeros, poles and gain of `oustaloup` (the factors themselves, no polynomial)."""
+    _check_band(alpha, w_lo, w_hi)
+    if n < 0:
+        raise RealisationError(f"oustaloup: n = {n} must be >= 0")
+    ratio = w_hi / w_lo
+    k = np.arange(-n, n + 1)
+    zeros = w_lo * ratio ** ((k + n + 0.5 * (1.0 - alpha)) / (2 * n + 1))
+    poles = w_lo * ratio ** ((k + n + 0.5 * (1.0 + alpha)) / (2 * n + 1))
+    return -zeros.astype(complex), -poles.astype(complex), float(w_hi**alpha)
+
+
 def oustaloup(alpha: float, w_lo: float, w_hi: float, n: int = 4) -> control.TransferFunction:
     """Oustaloup's recursive approximation of ``s^alpha`` on ``[w_lo, w_hi]``.
 
@@ -65,16 +77,37 @@ def oustaloup(alpha: float, w_lo: float, w_hi: float, n: int = 4) -> control.Tra
     control.TransferFunction
         Biproper, stable, minimum-phase, gain ``w_hi^alpha`` at high frequency.
     """
+    z, p, k = oustaloup_zpk(alpha, w_lo, w_hi, n)
+    return control.tf(k * np.real(np.poly(z)), np.real(np.poly(p)))
+
+
+def refined_oustaloup_zpk(alpha: float, w_lo: float, w_hi: float, n: int = 4, b: float = 10.0,
+                          d: float = 9.0) -> tuple[np.ndarray, np.ndarray, float]:
+    """Zeros, poles and gain of `refined_oustaloup` (the factors themselves, no polynomial)."""
     _check_band(alpha, w_lo, w_hi)
-    if n < 0:
-        raise RealisationError(f"oustaloup: n = {n} must be >= 0")
-    ratio = w_hi / w_lo
-    k = np.arange(-n, n + 1)
-    zeros = w_lo * ratio ** ((k + n + 0.5 * (1.0 - alpha)) / (2 * n + 1))
-    poles = w_lo * ratio ** ((k + n + 0.5 * (1.0 + alpha)) / (2 * n + 1))
-    num = w_hi**alpha * np.poly(-zeros)
-    den = np.poly(-poles)
-    return control.tf(num, den)
+    if not 0.0 < alpha < 1.0:
+        raise RealisationError(
+            f"refined Oustaloup needs 0 < alpha < 1 (got {alpha}); approximate s^(alpha - floor(alpha)) "
+            "and multiply by s^floor(alpha)")
+    zo, po, _ = oustaloup_zpk(alpha, w_lo, w_hi, n)
+    # extra factor (d s^2 + b w_hi s) / (d (1 - alpha) s^2 + b w_hi s + d alpha)
+    zx = np.array([0.0, -b * w_hi / d], dtype=complex)
+    qa, qb, qc = d * (1.0 - alpha), b * w_hi, d * alpha
+    disc = qb * qb - 4.0 * qa * qc
+    if disc >= 0.0:          # two real roots, computed without cancellation
+        r1 = -(qb + math.sqrt(disc)) / (2.0 * qa)
+        px = np.array([r1, qc / (qa * r1)], dtype=complex)
+    else:
+        px = np.roots([qa, qb, qc]).astype(complex)
+    zeros = np.concatenate([zo, zx])
+    poles = np.concatenate([po, px])
+    # The printed gain (d w_hi / b)^alpha leaves a constant offset of 20 alpha log10(d/b) dB with this
+    # pole/zero distribution (measured: -0.40 dB for alpha = 0.44); normalise the gain instead so that
+    # the magnitude is exact at the geometric centre of the band.
+    w_mid = math.sqrt(w_lo * w_hi)
+    s = 1j * w_mid
+    unit = np.prod(s - zeros) / np.prod(s - poles)
+    return zeros, poles, float(w_mid**alpha / abs(unit))
 
 
 def refined_oustaloup(alpha: float, w_lo: float, w_hi: float, n: int = 4,
@@ -83,7 +116,7 @@ def refined_oustaloup(alpha: float, w_lo: float, w_hi: float, n: int = 4,
 
     ``s^alpha ~ K (d s^2 + b w_hi s) / (d (1-alpha) s^2 + b w_hi s + d alpha)
     * prod_k (s + w'_k) / (s + w_k)`` with the Oustaloup zeros ``w'_k`` and poles ``w_k``; the gain
-    ``K`` makes the magnitude exact at ``sqrt(w_lo w_hi)`` (see the comment in the code).
+    ``K`` makes the magnitude exact at ``sqrt(w_lo w_hi)`` (see `refined_oustaloup_zpk`).
 
     Parameters
     ----------
@@ -100,23 +133,8 @@ def refined_oustaloup(alpha: float, w_lo: float, w_hi: float, n: int = 4,
     -------
     control.TransferFunction
     """
-    _check_band(alpha, w_lo, w_hi)
-    if not 0.0 < alpha < 1.0:
-        raise RealisationError(
-            f"refined Oustaloup needs 0 < alpha < 1 (got {alpha}); approximate s^(alpha - floor(alpha)) "
-            "and multiply by s^floor(alpha)")
-    ratio = w_hi / w_lo
-    k = np.arange(-n, n + 1)
-    zeros = w_lo * ratio ** ((k + n + 0.5 * (1.0 - alpha)) / (2 * n + 1))
-    poles = w_lo * ratio ** ((k + n + 0.5 * (1.0 + alpha)) / (2 * n + 1))
-    num = np.polymul(np.poly(-zeros), [d, b * w_hi, 0.0])
-    den = np.polymul(np.poly(-poles), [d * (1.0 - alpha), b * w_hi, d * alpha])
-    # The printed gain (d w_hi / b)^alpha leaves a constant offset of 20 alpha log10(d/b) dB with this
-    # pole/zero distribution (measured: -0.40 dB for alpha = 0.44); normalise the gain instead so that
-    # the magnitude is exact at the geometric centre of the band.
-    w_mid = math.sqrt(w_lo * w_hi)
-    gain = w_mid**alpha / abs(np.polyval(num, 1j * w_mid) / np.polyval(den, 1j * w_mid))
-    return control.tf(gain * num, den)
+    z, p, k = refined_oustaloup_zpk(alpha, w_lo, w_hi, n, b, d)
+    return control.tf(k * np.real(np.poly(z)), np.real(np.poly(p)))
 
 
 def crossover_weights(w: np.ndarray, w_c: float, peak: float = 10.0, width_decades: float = 0.25) -> np.ndarray:

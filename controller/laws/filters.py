@@ -235,11 +235,22 @@ class InnerLoopPid:
 
     Anti-windup: conditional integration -- while the command is saturated, the integrator is frozen
     whenever its input would drive the command further into saturation.
+
+    Friction remedy (paper 1 Sec. VI-G, `controller.design.friction_cycle`): ``dead_zone`` > 0 passes
+    the error through a static dead zone ``DZ(e) = e - dead_zone sign(e)`` (0 inside) ahead of the
+    integral action only (the proportional and derivative parts keep the raw error), and
+    ``gain_scale`` multiplies every coefficient of ``R1`` and ``R2``. The defaults (0, 1) run the
+    original PIDs bit for bit.
     """
 
-    def __init__(self, design: InnerLoopCoefficients, sample_time: float, V_s: float) -> None:
+    def __init__(self, design: InnerLoopCoefficients, sample_time: float, V_s: float, *,
+                 dead_zone: float = 0.0, gain_scale: float = 1.0) -> None:
         if V_s <= 0.0:
             raise FilterDesignError(f"saturation V_s = {V_s!r} V, it must be > 0")
+        if not (dead_zone >= 0.0 and math.isfinite(dead_zone)):
+            raise FilterDesignError(f"dead_zone = {dead_zone!r} rad, it must be >= 0")
+        if not (gain_scale > 0.0 and math.isfinite(gain_scale)):
+            raise FilterDesignError(f"gain_scale = {gain_scale!r}, it must be > 0")
         h = float(design.h)
         if h <= 0.0:
             raise FilterDesignError(f"inner-loop filter pole h = {h!r}, it must be > 0 (R(s) = N/(s(s+h)))")
@@ -252,6 +263,12 @@ class InnerLoopPid:
         self._i2 = float(design.b0) / h
         self._l1 = float(design.a1) - float(design.a2) * h - float(design.a0) / h
         self._l2 = float(design.b1) - float(design.b2) * h - float(design.b0) / h
+        self.dead_zone = float(dead_zone)
+        self.gain_scale = float(gain_scale)
+        if gain_scale != 1.0:
+            k = self.gain_scale
+            self._p1, self._p2, self._i1, self._i2, self._l1, self._l2 = (
+                k * self._p1, k * self._p2, k * self._i1, k * self._i2, k * self._l1, k * self._l2)
         half = 0.5 * self.sample_time
         self._alpha = (1.0 - h * half) / (1.0 + h * half)
         self._beta = half / (1.0 + h * half)
@@ -271,7 +288,12 @@ class InnerLoopPid:
     def step(self, u_hat: float, theta: float, gamma_meas: float) -> float:
         """Amplifier command [V] for reference ``u_hat``, measured ``theta`` and coupling torque."""
         e = u_hat - theta
-        u_int = self._i1 * e - self._i2 * theta
+        dz = self.dead_zone
+        if dz > 0.0:
+            ed = e - dz if e > dz else (e + dz if e < -dz else 0.0)
+            u_int = self._i1 * ed - self._i2 * theta
+        else:
+            u_int = self._i1 * e - self._i2 * theta
         u_lag = self._l1 * e - self._l2 * theta
         if self._first:
             # Bumpless start: the controller states are those of a plant that has been at rest at

@@ -25,7 +25,8 @@ Per sample (measured ``theta1, theta2, Gamma1, Gamma2``; commands ``q1, q2``):
    moves the link mode onto ``w_c`` and the loop loses its damping).
    ``motor-only``: ``u_hat = theta*`` of (15), no link feedback.
 6. Inner loops (`InnerLoopPid`): ``q_i = R1 (u_hat_i - theta_i) - R2 theta_i + Gamma_i/gain_i``,
-   saturated at ``+-V_s`` with anti-windup.
+   saturated at ``+-V_s`` with anti-windup; optionally with the friction remedy of Sec. VI-G (a dead
+   zone on the error ahead of the integral action, a gain scale: `controller.design.friction_cycle`).
 
 The law never sees the plant's true tip angle.
 """
@@ -42,7 +43,7 @@ import numpy as np
 from controller.errors import ControlLawError
 from controller.law import COMMANDS_2DOF, MEASURED_2DOF
 from controller.laws.filters import InnerLoopCoefficients, InnerLoopPid, StateSpaceChannels, TustinFilter
-from controller.laws.kinematics import mu_inverse, theta_star
+from controller.laws.kinematics import link_drift, mu_inverse, theta_star
 from controller.laws.robots import Robot2Dof
 from controller.trajectory import RestToRestTrajectory
 
@@ -111,6 +112,10 @@ class Nested2DofLaw:
         the reference ``phi*`` ((16) as printed).
     name : str
         Name reported in `signals` and logs.
+    dead_zone : pair of float
+        Dead zone on the error ahead of each inner PID's integral action [rad] (0: none).
+    gain_scale : pair of float
+        Factor on every gain of each inner PID (1: as designed).
 
     Neither ``outer`` nor ``static_gains``: motor control only (``u_hat = theta*``).
     """
@@ -131,6 +136,8 @@ class Nested2DofLaw:
         velocity_tau: float = 0.01,
         linearisation_angle: str = "estimate",
         name: str = "nested-2dof",
+        dead_zone: Sequence[float] = (0.0, 0.0),
+        gain_scale: Sequence[float] = (1.0, 1.0),
     ) -> None:
         if outer is not None and static_gains is not None:
             raise ControlLawError("give either a linear outer controller or static gains (18), not both")
@@ -154,8 +161,14 @@ class Nested2DofLaw:
         self._Ka = robot.Ka
         self._Kg = robot.Kg
         self._kappa = robot.kappa
-        self._pid1 = InnerLoopPid(inner[0], self.sample_time, robot.V_s)
-        self._pid2 = InnerLoopPid(inner[1], self.sample_time, robot.V_s)
+        if len(dead_zone) != 2 or len(gain_scale) != 2:
+            raise ControlLawError(f"dead_zone {dead_zone!r} and gain_scale {gain_scale!r} need one value per motor")
+        self.dead_zone = (float(dead_zone[0]), float(dead_zone[1]))
+        self.gain_scale = (float(gain_scale[0]), float(gain_scale[1]))
+        self._pid1 = InnerLoopPid(inner[0], self.sample_time, robot.V_s, dead_zone=self.dead_zone[0],
+                                  gain_scale=self.gain_scale[0])
+        self._pid2 = InnerLoopPid(inner[1], self.sample_time, robot.V_s, dead_zone=self.dead_zone[1],
+                                  gain_scale=self.gain_scale[1])
         tau_v = float(velocity_tau)
         if not tau_v > 0.0:
             raise ControlLawError(f"velocity_tau = {velocity_tau!r} s, it must be > 0")
@@ -260,10 +273,7 @@ class Nested2DofLaw:
                 lv = self._lv
                 v1 = lp[0] * e1 + lv[0] * (dph1 - float(ref[1, 0]))
                 v2 = lp[1] * e2 + lv[1] * (dph2 - float(ref[1, 1]))
-            s2 = math.sin(ph2)
-            c2 = math.cos(ph2)
-            p1 = 2.0 * (s2 / c2) * dph1 * dph2
-            p2 = -self._Kg * c2 - s2 * c2 * dph1 * dph1
+            p1, p2 = link_drift(self._Kg, ph2, dph1, dph2)
             Ka = self._Ka
             if self._mu_at_ref:
                 a1, a2 = float(ref[0, 0]), float(ref[0, 1])

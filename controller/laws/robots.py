@@ -38,6 +38,12 @@ class Robot2Dof:
         Link-side torque per amplifier volt ``n_i K_mi`` [N m/V].
     V_s : float
         Amplifier saturation [V] (paper 1 gives none: paper 2 Table 2's 1.2 V for the same motors).
+    coulomb1, coulomb2 : float
+        Coulomb friction torques at the link side [N m]: Table I's ``V_nlc n K_m`` = 0.48 x 100 x 0.003
+        and 0.42 x 100 x 0.003 (the friction remedy's design, `controller.design.friction_cycle`).
+    encoder_resolution : float
+        Quantum of the joint-angle measurement [rad]: ``2 pi / (2000 x 100)``, the package's assumption
+        of 500-line (2000-count) encoders on the motor shaft before the n = 100 gear.
     """
 
     l: float = 0.505
@@ -51,6 +57,9 @@ class Robot2Dof:
     gain1: float = 100 * 0.003
     gain2: float = 100 * 0.003
     V_s: float = 1.2
+    coulomb1: float = 0.48 * 100 * 0.003
+    coulomb2: float = 0.42 * 100 * 0.003
+    encoder_resolution: float = 2.0 * math.pi / (2000 * 100.0)
 
     @property
     def Ka(self) -> float:

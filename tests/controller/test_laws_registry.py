@@ -10,12 +10,12 @@ import pytest
 
 from controller.errors import ControllerError
 from controller.law import ControlLaw
-from controller.registry import LAWS_2DOF, available, make_law
+from controller.registry import LAWS_2DOF, available, make_law, outer_design
 from controller.trajectory import RestToRestTrajectory
 
 
 def test_available_lists_every_law() -> None:
-    assert available() == ["foc", "ioc57", "ioc58", "ioc59", "pd65", "hpf", "motor-only", "dalpha", "pd"]
+    assert available() == ["foc", "foc-dz", "ioc57", "ioc58", "ioc59", "pd65", "hpf", "motor-only", "dalpha", "pd"]
 
 
 @pytest.mark.parametrize("name", available())
@@ -28,7 +28,7 @@ def test_every_law_builds_and_implements_the_protocol(name: str) -> None:
 
 
 def test_unknown_name_and_keyword_are_refused_with_the_allowed_values() -> None:
-    with pytest.raises(ControllerError, match="choose one of foc, ioc57"):
+    with pytest.raises(ControllerError, match="choose one of foc, foc-dz, ioc57"):
         make_law("lqr")
     with pytest.raises(ControllerError, match=r"unknown parameter\(s\) gain_k.*allowed: phi_m_deg, w_c"):
         make_law("foc", gain_k=3.0)
@@ -153,3 +153,58 @@ def test_outer_controllers_are_the_printed_ones_tuned_at_zero_attitude() -> None
     assert outer_design("hpf", 0.3) is None
     with pytest.raises(ControllerError, match="not a 2-DOF law"):
         outer_design("dalpha", 0.0)
+
+
+def test_registry_docstring_numbers_are_the_designs() -> None:
+    """The module docstring quotes C'(s) of (56)-(59) as deployed: it must not go stale."""
+    import re
+
+    import controller.registry as registry
+    from controller.design.attitude import omega2
+    from controller.laws.robots import Robot2Dof
+
+    doc = " ".join(registry.__doc__.split())
+    r = Robot2Dof()
+    assert f"w^2 = {omega2(0.0, r.Ka, r.Kg):.1f}" in doc
+    m = re.search(r"gives C'\(s\) = ([\d.]+) s\^([\d.]+), ([\d.]+) s, ([\d.]+) s, ([\d.]+) s \(1 \+ ([\d.]+) s\)", doc)
+    assert m, doc
+    foc, c57, c58, c59 = (registry.outer_design(n, 0.0).params for n in ("foc", "ioc57", "ioc58", "ioc59"))
+    quoted = [float(x) for x in m.groups()]
+    actual = [foc["K"], foc["alpha"], c57["K"], c58["K"], c59["K"], c59["sigma"]]
+    for q, a, text in zip(quoted, actual, m.groups()):
+        digits = len(text.split(".")[1]) if "." in text else 0
+        assert abs(q - a) <= 0.5 * 10**-digits + 1e-12, (text, a)
+
+
+def test_realisation_band_and_order_reach_the_law() -> None:
+    wide = make_law("foc", realisation="oustaloup", realisation_band=[0.1, 3000.0], realisation_order=9)
+    d = outer_design("foc", math.pi / 8, realisation="oustaloup", realisation_band=[0.1, 3000.0],
+                     realisation_order=9)
+    assert d.realisation_band == (0.1, 3000.0) and d.realisation_order == 9
+    default = make_law("foc", realisation="oustaloup")
+    # 2 zeros/poles more in R(s): two more states in the deployed C'(z)
+    assert wide.realisations[0].n == default.realisations[0].n + 2
+    fit5 = make_law("foc", realisation_order=5)
+    assert fit5.realisations[0].n == make_law("foc").realisations[0].n + 2
+    with pytest.raises(ControllerError, match="odd order"):
+        make_law("foc", realisation="oustaloup", realisation_order=8)
+    with pytest.raises(ControllerError, match="realisation_band"):
+        make_law("foc", realisation_band=[300.0, 1.0])
+    with pytest.raises(ControllerError, match="paper-eq66 is the published third-order"):
+        make_law("foc", realisation="paper-eq66", realisation_order=5)
+
+
+def test_command_line_params_reach_make_law() -> None:
+    from controller.params import check_law_params, parse_law_params
+
+    params = parse_law_params(["realisation=oustaloup", "realisation_band=[0.1, 3000]", "realisation_order=9",
+                               "dead_zone=auto", "gain_scale=0.8"])
+    assert params == {"realisation": "oustaloup", "realisation_band": [0.1, 3000], "realisation_order": 9,
+                      "dead_zone": "auto", "gain_scale": 0.8}
+    law = make_law("foc", **params)
+    assert law.gain_scale == (0.8, 0.8) and law.dead_zone[0] > 0
+    assert law.realisations[0].n == make_law("foc", realisation="oustaloup").realisations[0].n + 2
+    with pytest.raises(ControllerError, match="NAME=VALUE"):
+        parse_law_params(["realisation_band"])
+    with pytest.raises(ControllerError, match="unknown parameter"):
+        check_law_params("foc", {"realisation_bnd": [1, 2]})
