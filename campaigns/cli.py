@@ -1,4 +1,4 @@
-"""``flexlink campaign run | list | report``."""
+"""``flexlink campaign run | list | report | repair | export``."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ logger = logging.getLogger(__name__)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    """Add ``campaign`` with its sub-commands ``run``, ``list`` and ``report``."""
+    """Add ``campaign`` with its sub-commands ``run``, ``list``, ``report``, ``repair`` and ``export``."""
     p = subparsers.add_parser("campaign", help="batch disturbance-robustness campaigns (docs/campaigns.md)",
                               description="Run, list and report batch campaigns (docs/campaigns.md).")
     sub = p.add_subparsers(dest="campaign_command", metavar="SUBCOMMAND")
@@ -24,10 +24,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                        description="Run a campaign into --out; running again into the same folder resumes it "
                                    "(finished runs are skipped).")
     r.add_argument("campaign", metavar="FILE|NAME", help="campaign TOML file or built-in name (see 'list')")
-    r.add_argument("--out", type=Path, required=True, help="results folder (created; reused to resume)")
+    r.add_argument("--out", required=True, metavar="DIR|URL",
+                   help="results store: a folder (created; reused to resume) or an fsspec URL every worker reaches "
+                        "(s3://bucket/name, file:///shared/name)")
     r.add_argument("--workers", type=int, help="local worker processes (default: all cores; 0: in this process)")
     r.add_argument("--scheduler", metavar="URL", help="Dask scheduler tcp://HOST:PORT instead of the local pool")
     r.add_argument("--reduced", action="store_true", help="the campaign's short [reduced] form (CI)")
+    r.add_argument("--run-timeout", type=float, metavar="S",
+                   help="wall-clock limit of each run [s] (default: the campaign's timeout_s, else 60 s + 10 x the "
+                        "simulated duration); a run past it is recorded with status 'timeout'")
+    r.add_argument("--retry-failed", action="store_true",
+                   help="also run again the runs recorded 'failed' or 'timeout' (infrastructure failures always are)")
+    r.add_argument("--max-runs", type=int, metavar="N",
+                   help="accept a campaign of up to N runs (default limit: 100,000)")
+    r.add_argument("--reconnect", type=float, default=60.0, metavar="S",
+                   help="Dask: seconds to wait for a lost scheduler to come back before stopping (default 60)")
     r.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
     r.add_argument("--report", action="store_true", help="write the HTML report when done")
     r.set_defaults(handler=run_command)
@@ -35,9 +46,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     ls.add_argument("--json", action="store_true", help="JSON output")
     ls.set_defaults(handler=list_command)
     rep = sub.add_parser("report", help="write PNG plots and an HTML page for a results folder")
-    rep.add_argument("results", type=Path, metavar="RESULTS", help="results folder of 'campaign run'")
+    rep.add_argument("results", metavar="RESULTS", help="results folder (or store URL) of 'campaign run'")
     rep.add_argument("--out", type=Path, help="report folder (default: RESULTS/report)")
     rep.set_defaults(handler=report_command)
+    fix = sub.add_parser("repair", help="drop corrupt ledger lines of a results folder (their runs are redone)",
+                         description="Drop corrupt or torn lines of RESULTS/rows.jsonl and rows whose series is "
+                                     "missing; the next 'campaign run' redoes those runs. The dropped lines are kept "
+                                     "in RESULTS/rows.dropped-*.jsonl.")
+    fix.add_argument("results", metavar="RESULTS", help="results folder (or store URL) of 'campaign run'")
+    fix.set_defaults(handler=repair_command)
+    exp = sub.add_parser("export", help="every run's series in one Parquet, CSV or NetCDF file",
+                         description="Write the stored series of every run of a results folder into one columnar "
+                                     "file (long format: run_id, index, time, columns) for pandas / xarray.")
+    exp.add_argument("results", metavar="RESULTS", help="results folder (or store URL) of 'campaign run'")
+    exp.add_argument("--format", choices=("parquet", "csv", "netcdf"), default="parquet", help="file format")
+    exp.add_argument("--out", type=Path, help="output file (default: RESULTS/series.parquet|csv|nc)")
+    exp.set_defaults(handler=export_command)
     p.set_defaults(handler=lambda args: (p.print_help(sys.stderr), 2)[1])
 
 
@@ -83,29 +107,39 @@ class _Progress:
 
 def run_command(args: argparse.Namespace) -> int:
     """``flexlink campaign run``."""
-    from campaigns.runner import run_campaign  # noqa: PLC0415
+    from campaigns.errors import CampaignError  # noqa: PLC0415
+    from campaigns.runner import make_executor, run_campaign  # noqa: PLC0415
+    from campaigns.spec import run_limit  # noqa: PLC0415
 
-    spec = load_campaign(args.campaign, reduced=args.reduced)
+    if args.max_runs is not None and args.max_runs < 1:
+        raise CampaignError(f"--max-runs {args.max_runs}: use a positive number of runs")
+    if args.run_timeout is not None and not args.run_timeout > 0:
+        raise CampaignError(f"--run-timeout {args.run_timeout}: use a number of seconds > 0")
+    if not args.reconnect >= 0 or args.reconnect == float("inf"):
+        raise CampaignError(f"--reconnect {args.reconnect}: use a number of seconds >= 0 (0: stop at once)")
+    with run_limit(args.max_runs):
+        spec = load_campaign(args.campaign, reduced=args.reduced)
+    executor = make_executor(args.workers, args.scheduler, spec.retries, args.reconnect)
     progress = _Progress(quiet=False)
     try:
-        result = run_campaign(spec, args.out, workers=args.workers, scheduler=args.scheduler, progress=progress)
+        result = run_campaign(spec, args.out, executor=executor, progress=progress, retry_failed=args.retry_failed,
+                              run_timeout=args.run_timeout)
     finally:
         progress.close()
-    counts: dict[str, int] = {}
-    for r in result.rows:
-        counts[r.get("status", "?")] = counts.get(r.get("status", "?"), 0) + 1
+    counts = dict(result.counts)
+    runs = sum(counts.values())          # not len(result.rows): a 100,000-run campaign's rows stay on disk
     report = None
     if args.report:
         from campaigns.report import write_report  # noqa: PLC0415
 
         report = write_report(args.out)
     if args.json:
-        print(json.dumps({"campaign": spec.name, "out": str(args.out), "runs": len(result.rows), "status": counts,
+        print(json.dumps({"campaign": spec.name, "out": str(args.out), "runs": runs, "status": counts,
                           "skipped": result.skipped, "wall_s": result.wall_s,
                           "files": {k: str(v) for k, v in result.files.items()},
                           "report": str(report) if report else None}, indent=1))
     else:
-        print(f"campaign {spec.name}: {len(result.rows)} runs "
+        print(f"campaign {spec.name}: {runs} runs "
               f"({', '.join(f'{v} {k}' for k, v in sorted(counts.items()))}), "
               f"{result.skipped} resumed, {result.wall_s:.1f} s -> {args.out}")
         for key, path in result.files.items():
@@ -114,7 +148,7 @@ def run_command(args: argparse.Namespace) -> int:
             print(Path(result.files["summary"]).read_text(), end="")
         if report:
             print(f"  report: {report}")
-    return 0 if not result.failed else 3
+    return 0 if not (counts.get("failed") or counts.get("timeout")) else 3
 
 
 def list_command(args: argparse.Namespace) -> int:
@@ -126,7 +160,7 @@ def list_command(args: argparse.Namespace) -> int:
     width = max(len(n) for n in names)
     for n in names:
         spec = load_campaign(n)
-        print(f"{n:<{width}}  {len(spec.runs()):>4} runs  {builtin_description(n)}")
+        print(f"{n:<{width}}  {spec.count():>4} runs  {builtin_description(n)}")
     return 0
 
 
@@ -136,4 +170,29 @@ def report_command(args: argparse.Namespace) -> int:
 
     page = write_report(args.results, args.out)
     print(page)
+    return 0
+
+
+def repair_command(args: argparse.Namespace) -> int:
+    """``flexlink campaign repair``."""
+    from campaigns.store import ResultsStore  # noqa: PLC0415
+
+    store = ResultsStore(args.results)
+    report = store.repair()
+    for line, reason in report["dropped"]:
+        print(f"  dropped line {line}: {reason}")
+    if report["dropped"]:
+        print(f"{args.results}: dropped {len(report['dropped'])} line(s), kept {report['lines']} (backup: "
+              f"{report['backup']}); run 'flexlink campaign run ... --out {args.results}' to redo those runs")
+    else:
+        print(f"{args.results}: {report['lines']} line(s), nothing to repair")
+    return 0
+
+
+def export_command(args: argparse.Namespace) -> int:
+    """``flexlink campaign export``."""
+    from campaigns.export import export_series  # noqa: PLC0415
+    from campaigns.store import ResultsStore  # noqa: PLC0415
+
+    print(export_series(ResultsStore(args.results), args.format, args.out))
     return 0

@@ -25,6 +25,10 @@ DAMPING_FLOOR = 1e-5
 DAMPING_PEAKS = 6
 #: Window [s] of the "just before the ramp" and "end of the ramp" errors.
 RAMP_WINDOW = 0.5
+#: Hold times [s after the end of the move] of the long-hold vibration metrics (issue 13: "growth
+#: between 30 s and 120 s"); a shorter run uses a quarter of its hold and its end instead.
+HOLD_EARLY_S = 30.0
+HOLD_LATE_S = 120.0
 
 
 def _window(t: np.ndarray, t0: float, t1: float) -> np.ndarray:
@@ -233,6 +237,33 @@ def rebounds(contact_count: np.ndarray) -> float:
 
 
 # -- per robot ------------------------------------------------------------------------------------
+def hold_times(t_from: float, t_end: float) -> tuple[float, float]:
+    """Ends of the early and late windows of `hold_vibration`, in seconds after ``t_from``.
+
+    ``(HOLD_EARLY_S, HOLD_LATE_S)`` when the run holds that long after ``t_from`` (the end of the
+    move), else a quarter of the hold and the whole hold.
+    """
+    hold = t_end - t_from
+    if hold >= HOLD_LATE_S - 1e-9:
+        return HOLD_EARLY_S, HOLD_LATE_S
+    return 0.25 * hold, hold
+
+
+def hold_vibration(t: np.ndarray, x: np.ndarray, t_from: float, window: float) -> tuple[float, float, float]:
+    """``(early, late, late / early)``: `residual_vibration` over the windows that end `hold_times` after
+    ``t_from`` (NaN when a window does not fit after ``t_from``; the ratio NaN when ``early`` is 0)."""
+    e_s, l_s = hold_times(t_from, float(t[-1]))
+    vals = []
+    for end in (t_from + e_s, t_from + l_s):
+        if end - window < t_from - 1e-9 or end > t[-1] + 1e-9:
+            vals.append(math.nan)
+            continue
+        m = _window(t, end - window, end)
+        vals.append(residual_vibration(t[m], x[m], window))
+    early, late = vals
+    return early, late, (late / early if early > 0.0 else math.nan)
+
+
 def _move_metrics(t: np.ndarray, y: np.ndarray, e: np.ndarray, y0: float, y1: float, move: tuple[float, float],
                   ) -> tuple[float, float]:
     band = max(SETTLING_FLOOR, SETTLING_FRACTION * abs(y1 - y0))
@@ -302,6 +333,19 @@ def metrics_2dof(data: dict[str, np.ndarray], *, ref: np.ndarray, targets: tuple
     out["damping_ratio"] = min(valid) if valid else math.nan
     for i in range(2):
         out[f"vibration_growth_phi{i + 1}"] = vibration_growth(t, e[:, i], move[1], ss_window)
+    e_s, l_s = hold_times(move[1], float(t[-1]))
+    out["hold_early_s"], out["hold_late_s"] = e_s, l_s
+    hv = [hold_vibration(t, e[:, i], move[1], ss_window) for i in range(2)]
+    for i, (early, late, growth) in enumerate(hv):
+        out[f"hold_vibration_early_phi{i + 1}_rad"] = early
+        out[f"hold_vibration_late_phi{i + 1}_rad"] = late
+        out[f"hold_vibration_growth_phi{i + 1}"] = growth
+    early = [x[0] for x in hv]
+    late = [x[1] for x in hv]
+    out["hold_vibration_early_rad"] = max(early) if not any(map(math.isnan, early)) else math.nan
+    out["hold_vibration_late_rad"] = max(late) if not any(map(math.isnan, late)) else math.nan
+    out["hold_vibration_growth"] = (out["hold_vibration_late_rad"] / out["hold_vibration_early_rad"]
+                                    if out["hold_vibration_early_rad"] > 0.0 else math.nan)
     for sig in ("u_hat1", "u_hat2"):
         if sig in data:
             out[f"rms_{sig}"] = rms(data[sig] - np.mean(data[sig]))
@@ -349,6 +393,8 @@ def metrics_1dof(data: dict[str, np.ndarray], *, ref: np.ndarray, torque_ref: fl
     out["contact_time_s"] = first_time(t, contact > 0.5)
     out["contact_detection_delay_s"] = contact_detection_delay(t, contact, data["stage"]) if "stage" in data \
         else math.nan
+    # paper 2 Sec. 3.5: detection (t1) must come before the torque reaches its reference (t2)
+    out["torque_reach_delay_s"] = (first_time(t, gam >= torque_ref) - out["contact_time_s"]) if touched else math.nan
     out["rebounds"] = rebounds(data["plant.contact_count"])
     out["residual_vibration_Nm"] = residual_vibration(t, gam, ss_window)
     out["rms_q_V"] = rms(data["port.q"])

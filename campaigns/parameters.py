@@ -33,7 +33,7 @@ from campaigns.errors import CampaignSpecError
 
 ROBOTS: tuple[str, ...] = ("2dof", "1dof")
 LAWS: dict[str, tuple[str, ...]] = {
-    "2dof": ("foc", "ioc57", "ioc58", "ioc59", "pd65", "hpf", "motor-only"),
+    "2dof": ("foc", "foc-dz", "ioc57", "ioc58", "ioc59", "pd65", "hpf", "motor-only"),
     "1dof": ("dalpha", "pd"),
 }
 #: Prefix of free-form control-law overrides (``law.phi_m_deg = 60``), checked by `make_law`.
@@ -80,6 +80,7 @@ class RunSetup:
     seed: int = 1
     ramp: tuple[float, float] | None = None
     gauge: str = "sg1"
+    ramp_gauge: str = ""
     ss_window: float = 1.0
 
 
@@ -179,6 +180,9 @@ PARAMETERS: dict[str, Parameter] = {p.name: p for p in [
     Parameter("disturbance_gauge", "choice", "", "2-DOF gauge(s) the disturbance is applied to ('both': "
               "the same offset / ramp on sg1 and sg2, independent noise)", ("2dof",),
               choices=("sg1", "sg2", "both")),
+    Parameter("ramp_gauge", "choice", "", "2-DOF gauge(s) the ramp drift is applied to, when it differs from "
+              "disturbance_gauge (e.g. offset and noise on 'both', paper 1 Fig. 9's ramp on 'sg1')", ("2dof",),
+              choices=("sg1", "sg2", "both")),
     Parameter("offset", "float", "rad", "sensor offset (tip-angle units)", lo=-0.5, hi=0.5),
     Parameter("offset_time", "float", "s", "time of the offset step", lo=0.0, hi=1000.0),
     Parameter("ramp_slope", "float", "rad/s", "slope of the ramp drift (ramp_end = offset + slope "
@@ -258,9 +262,12 @@ def check_value(name: str, value: Any, robot: str | None = None, where: str = ""
     """Look ``name`` up and check ``value`` (``law.*`` values are checked by `make_law` later)."""
     par = lookup(name, robot, where)
     if par is None:
-        if isinstance(value, (dict, list)):
+        numbers = isinstance(value, list) and value and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+        if isinstance(value, dict) or (isinstance(value, list) and not numbers):
             raise CampaignSpecError(f"control-law override '{name}'{' in ' + where if where else ''} = "
-                                    f"{value!r}: give a single number, string or boolean")
+                                    f"{value!r}: give a single number, string or boolean, or a list of numbers "
+                                    "(e.g. law.realisation_band = [0.1, 3000])")
         return value
     return par.check(value, where)
 
@@ -350,6 +357,7 @@ _APPLY: dict[str, Callable[[Any, RunSetup, dict], None]] = {
     "move_start": _traj("move_start"),
     "move_duration": _traj("move_duration"),
     "disturbance_gauge": lambda v, s, p: setattr(s, "gauge", v),
+    "ramp_gauge": lambda v, s, p: setattr(s, "ramp_gauge", v),
 }
 
 
@@ -365,17 +373,23 @@ def _apply_disturbance(s: RunSetup, p: dict[str, Any]) -> None:
     if not any(k in p for k in keys):
         return
     if s.robot != "2dof":
-        gauges = ("sg",)
+        gauges: tuple[str, ...] = ("sg",)
     elif s.gauge == "both":
         gauges = ("sg1", "sg2")
     else:
         gauges = (s.gauge,)
+    ramped = gauges
+    if s.robot == "2dof" and s.ramp_gauge:
+        ramped = ("sg1", "sg2") if s.ramp_gauge == "both" else (s.ramp_gauge,)
+        if not set(ramped) <= set(gauges):
+            raise CampaignSpecError(f"'ramp_gauge' = {s.ramp_gauge!r} is not among the disturbed gauges "
+                                    f"({s.gauge!r}): set 'disturbance_gauge' to include it")
     for i, g in enumerate(gauges):
         # the first gauge uses the run's seed; a second one an independent seed derived from it
-        _disturb_gauge(s, p, g, int(s.seed) if i == 0 else derive_seed(int(s.seed), g))
+        _disturb_gauge(s, p, g, int(s.seed) if i == 0 else derive_seed(int(s.seed), g), ramp=g in ramped)
 
 
-def _disturb_gauge(s: RunSetup, p: dict[str, Any], g: str, seed: int) -> None:
+def _disturb_gauge(s: RunSetup, p: dict[str, Any], g: str, seed: int, ramp: bool = True) -> None:
     st = s.starts
     st[f"{g}.disturbance_unit"] = 1
     offset = float(p.get("offset", 0.0))
@@ -384,7 +398,7 @@ def _disturb_gauge(s: RunSetup, p: dict[str, Any], g: str, seed: int) -> None:
     if "ramp_slope" in p and "ramp_end" in p:
         raise CampaignSpecError("give either 'ramp_slope' or 'ramp_end' (ramp_end = offset + ramp_slope "
                                 "ramp_duration), not both")
-    if "ramp_slope" in p or "ramp_end" in p:
+    if ("ramp_slope" in p or "ramp_end" in p) and ramp:
         if "ramp_duration" not in p:
             raise CampaignSpecError("'ramp_slope'/'ramp_end' need 'ramp_duration' (and 'ramp_start')")
         start = float(p.get("ramp_start", 0.0))

@@ -19,6 +19,7 @@ Contents (each section only when the data allow it):
 from __future__ import annotations
 
 import html
+import io
 import json
 import logging
 import math
@@ -30,6 +31,7 @@ import numpy as np
 
 from campaigns.errors import CampaignError
 from campaigns.store import ResultsStore
+from cosim.recording import atomic_write
 
 logger = logging.getLogger(__name__)
 
@@ -41,6 +43,8 @@ METRICS_2DOF = ("ss_tip_error_rad", "ramp_end_error_phi1_rad", "iae", "overshoot
 #: Preferred axes of the robustness maps (the first two swept ones are used).
 MAP_AXES = ("p.offset", "p.ramp_slope", "p.noise_sigma", "p.m_t", "p.kappa", "p.p", "p.env_K", "p.env_v")
 METRICS_1DOF = ("ss_force_error_Nm", "contact_detection_delay_s", "iae", "force_overshoot_percent", "rms_q_V")
+#: Row columns the report reads besides the parameters and the metrics.
+REPORT_COLUMNS = ("index", "repeat", "status", "failure", "error", "series_bytes")
 
 
 def _pyplot() -> Any:
@@ -106,7 +110,8 @@ def response_groups(rows: list[dict[str, Any]]) -> list[tuple[str, list[dict[str
 
 
 def _responses(store: ResultsStore, rows: list[dict[str, Any]], out: Path) -> list[tuple[str, Path]]:
-    saved = [r for r in rows if (store.folder / "runs" / r["run_id"] / "run.json").is_file()]
+    saved = [r for r in rows if (r.get("series_bytes") or 0) > 0
+             or ("series_bytes" not in r and store.has_series(r["run_id"]))]
     groups = response_groups(saved)
     figs: list[tuple[str, Path]] = []
     for k, (title, members) in enumerate(groups):
@@ -117,11 +122,9 @@ def _responses(store: ResultsStore, rows: list[dict[str, Any]], out: Path) -> li
 
 def _response_figures(store: ResultsStore, picked: list[dict[str, Any]], out: Path, scenario: str,
                       suffix: str) -> list[tuple[str, Path]]:
-    from cosim.recording import load_run  # noqa: PLC0415
-
     plt = _pyplot()
     robot = picked[0].get("p.robot")
-    runs = [(r, load_run(store.folder / "runs" / r["run_id"])) for r in picked]
+    runs = [(r, store.load_series(r["run_id"])) for r in picked]
     figs = []
     label = lambda r: f"{r.get('p.controller')} [{r['run_id'][:6]}]"  # noqa: E731
     where = f" -- {scenario}" if scenario else ""
@@ -173,10 +176,28 @@ def _response_figures(store: ResultsStore, picked: list[dict[str, Any]], out: Pa
 
 
 def _save(fig: Any, path: Path) -> Path:
+    """Save ``fig`` as PNG all or nothing (a kill never leaves a truncated picture)."""
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    buf = io.BytesIO()
+    fig.savefig(buf, dpi=100, format="png")
     _pyplot().close(fig)
+    atomic_write(path, lambda f: f.write(buf.getvalue()), binary=True)
     return path
+
+
+def panel_limits(grid: np.ndarray) -> tuple[float, float]:
+    """Colour limits of one map panel: its own finite range (0 at the bottom for non-negative
+    metrics), so that a controller whose values are 100x smaller than another's still shows its
+    structure; each panel has its own colour bar."""
+    finite = grid[np.isfinite(grid)]
+    if finite.size == 0:
+        return 0.0, 1.0
+    lo, hi = float(finite.min()), float(finite.max())
+    if lo >= 0.0:
+        lo = 0.0
+    if hi <= lo:
+        hi = lo + (abs(lo) or 1.0) * 1e-3 + 1e-300
+    return lo, hi
 
 
 def _maps(rows: list[dict[str, Any]], out: Path, metric: str) -> list[tuple[str, Path]]:
@@ -193,7 +214,6 @@ def _maps(rows: list[dict[str, Any]], out: Path, metric: str) -> list[tuple[str,
     fig, axes = plt.subplots(nrows, cols, figsize=(3.6 * cols, 3.2 * nrows), squeeze=False)
     xs = sorted({_num(r[px]) for r in rows})
     ys = sorted({_num(r[py]) for r in rows})
-    vmax = np.nanmax([_num(r.get(metric)) for r in rows] + [0.0]) or 1.0
     for ax, (name, rs) in zip(axes.flat, sorted(by_ctrl.items())):
         grid = np.full((len(ys), len(xs)), np.nan)
         acc: dict[tuple[int, int], list[float]] = defaultdict(list)
@@ -203,12 +223,13 @@ def _maps(rows: list[dict[str, Any]], out: Path, metric: str) -> list[tuple[str,
         for (i, j), vals in acc.items():
             good = [v for v in vals if not math.isnan(v)]
             grid[i, j] = np.mean(good) if good else np.nan
-        im = ax.imshow(grid, origin="lower", aspect="auto", vmin=0.0, vmax=vmax, cmap="viridis")
+        vmin, vmax = panel_limits(grid)
+        im = ax.imshow(grid, origin="lower", aspect="auto", vmin=vmin, vmax=vmax, cmap="viridis")
         if grid.size <= 64:
             for (i, j), v in np.ndenumerate(grid):
                 if not np.isnan(v):
                     ax.text(j, i, f"{v:.2g}", ha="center", va="center", fontsize=6,
-                            color="w" if v < 0.5 * vmax else "k")
+                            color="w" if v < vmin + 0.5 * (vmax - vmin) else "k")
         ax.set_xticks(range(len(xs)), [f"{x:g}" for x in xs], fontsize=7)
         ax.set_yticks(range(len(ys)), [f"{y:g}" for y in ys], fontsize=7)
         ax.set_xlabel(px[2:])
@@ -217,7 +238,8 @@ def _maps(rows: list[dict[str, Any]], out: Path, metric: str) -> list[tuple[str,
         fig.colorbar(im, ax=ax, fraction=0.046)
     for ax in list(axes.flat)[n:]:
         ax.axis("off")
-    fig.suptitle(f"{metric} (white: diverged/failed; other swept parameters averaged)", fontsize=9)
+    fig.suptitle(f"{metric} (colour scale per panel; white: diverged/failed; other swept parameters averaged)",
+                 fontsize=9)
     return [(f"Robustness map of {metric} over {px[2:]} x {py[2:]}", _save(fig, out / f"map_{metric}.png"))]
 
 
@@ -347,11 +369,18 @@ def write_report(results: str | Path, out_dir: str | Path | None = None) -> Path
         ``results`` is not a campaign results folder or has no finished runs.
     """
     store = ResultsStore(results)
-    rows = store.rows()
+    rows = store.rows(columns=REPORT_COLUMNS + METRICS_2DOF + METRICS_1DOF, prefixes=("p.",))
     if not rows:
         raise CampaignError(f"{results} has no finished runs to report on; run the campaign first")
+    if out_dir is None and store.folder is None:
+        raise CampaignError(f"the report of a store URL ({results}) needs --out DIR (a local folder)")
     out = Path(out_dir) if out_dir else store.folder / "report"
     out.mkdir(parents=True, exist_ok=True)
+    for stale in out.glob(".*.tmp"):          # temp files of a killed report: never read
+        try:
+            stale.unlink()
+        except OSError:
+            pass
     robot = rows[0].get("p.robot")
     metrics = METRICS_2DOF if robot == "2dof" else METRICS_1DOF
     ok = [r for r in rows if r.get("status") == "ok"]
@@ -368,20 +397,20 @@ def write_report(results: str | Path, out_dir: str | Path | None = None) -> Path
         freq = []
     sections.append(("Sensitivity and Nyquist plots of the controllers", freq, ""))
     try:
-        name = json.loads((store.folder / "campaign.json").read_text())["spec"]["campaign"]["name"]
-    except (OSError, ValueError, KeyError):
-        name = store.folder.name
+        name = json.loads(store.location.read_bytes("campaign.json"))["spec"]["campaign"]["name"]
+    except (CampaignError, ValueError, KeyError):
+        name = Path(str(store.location)).name
     n_fail = sum(r.get("status") == "failed" for r in rows)
     n_div = sum(r.get("status") == "diverged" for r in rows)
     parts = [f"<html><head><meta charset='utf-8'><title>Campaign report {html.escape(str(name))}</title>",
              "<style>body{font-family:sans-serif;max-width:1100px;margin:auto}table{border-collapse:collapse}"
              "td,th{border:1px solid #ccc;padding:2px 6px;font-size:12px}</style></head><body>",
-             f"<h1>Campaign report: {html.escape(str(name))}</h1><p>{html.escape(str(store.folder))}</p>",
+             f"<h1>Campaign report: {html.escape(str(name))}</h1><p>{html.escape(str(store.location))}</p>",
              f"<p>{len(rows)} runs: {len(rows) - n_fail - n_div} ok, {n_div} diverged, {n_fail} failed. "
              f"Swept: {html.escape(', '.join(k[2:] for k in swept_parameters(rows)) or 'nothing')}.</p>"]
-    summary = store.folder / "summary.txt"
-    if summary.is_file():
-        parts.append(f"<h2>Comparison with the paper</h2><pre>{html.escape(summary.read_text())}</pre>")
+    if store.location.exists("summary.txt"):
+        text = store.location.read_bytes("summary.txt").decode()
+        parts.append(f"<h2>Comparison with the paper</h2><pre>{html.escape(text)}</pre>")
     for title, figs, extra in sections:
         if not figs and not extra:
             continue
@@ -400,6 +429,6 @@ def write_report(results: str | Path, out_dir: str | Path | None = None) -> Path
         parts.append("</table>")
     parts.append("</body></html>")
     page = out / "report.html"
-    page.write_text("\n".join(parts))
+    atomic_write(page, lambda f: f.write("\n".join(parts)), binary=False)
     logger.info("wrote %s", page)
     return page

@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import importlib
 import logging
+import mmap
 import os
+import socket
 import tempfile
 import time
 import traceback
@@ -99,13 +101,25 @@ def build_system(setup: RunSetup, fmi: int = 2, hook: str = "", params: dict[str
     return system
 
 
-def resolve_hook(hook: str) -> Any:
-    """Import ``"module:function"``."""
+def resolve_hook(hook: str, where: str = "") -> Any:
+    """Import ``"module:function"``.
+
+    Raises
+    ------
+    HookImportError
+        The module or the function cannot be imported (the message says what to fix).
+    """
     mod, _, func = hook.partition(":")
     try:
-        return getattr(importlib.import_module(mod), func)
+        fn = getattr(importlib.import_module(mod), func)
     except (ImportError, AttributeError) as exc:
-        raise CampaignSpecError(f"system_hook {hook!r} cannot be imported: {exc}") from exc
+        prefix = f"{where}: " if where else ""
+        raise HookImportError(f"{prefix}system_hook {hook!r} cannot be imported on {socket.gethostname()} "
+                              f"({type(exc).__name__}: {exc}); make module '{mod}' importable (PYTHONPATH) on "
+                              "every worker") from exc
+    if not callable(fn):
+        raise HookImportError(f"system_hook {hook!r} is not a function")
+    return fn
 
 
 _CLEANUP_REGISTERED = [False]
@@ -172,6 +186,19 @@ def _process_port(setup: RunSetup) -> Any:
     return port
 
 
+def remove_stale_sockets() -> None:
+    """Remove the controller-process sockets (`_process_port`) of run processes that are gone."""
+    from campaigns.storage import pid_alive  # noqa: PLC0415
+
+    for sock in Path(tempfile.gettempdir()).glob("flexlink-campaign-*-*.sock"):
+        pid = sock.name.split("-")[2]
+        if pid.isdigit() and not pid_alive(int(pid)):
+            try:
+                sock.unlink()
+            except OSError:
+                pass
+
+
 def _drop_process_port(port: Any) -> None:
     for key, p in list(_PROCESS_PORTS.items()):
         if p is port:
@@ -185,13 +212,18 @@ def _drop_process_port(port: Any) -> None:
 class RecordingLawPort:
     """`cosim.port.LawPort` that also records some of the law's internal signals per step."""
 
-    def __init__(self, law: Any, signals: tuple[str, ...], n: int) -> None:
+    def __init__(self, law: Any, signals: tuple[str, ...], n: int, shared: bool = False) -> None:
         self.law = law
         self.measured = tuple(law.measured)
         self.commands = tuple(law.commands)
         self.sample_time = float(law.sample_time)
         self.names = tuple(s for s in signals if s in law.signals())
-        self.data = np.full((n, len(self.names)), np.nan)
+        if shared:     # anonymous shared memory: a forked child (isolated run) writes, this process reads
+            buf = mmap.mmap(-1, max(8, n * len(self.names) * 8))
+            self.data = np.frombuffer(buf, dtype=np.float64, count=n * len(self.names)).reshape(n, len(self.names))
+            self.data[:] = np.nan
+        else:
+            self.data = np.full((n, len(self.names)), np.nan)
         self._k = 0
 
     def reset(self) -> None:
@@ -214,22 +246,30 @@ class RecordingLawPort:
         """Nothing to release."""
 
 
+class HookImportError(CampaignSpecError):
+    """A worker cannot import the campaign's ``system_hook`` (an infrastructure failure: retried on resume)."""
+
+
 def execute_run(task: dict[str, Any]) -> dict[str, Any]:
     """Run one task and return its result row (never raises for a failing run).
 
     Parameters
     ----------
     task : dict
-        ``run_id``, ``index``, ``repeat``, ``params`` and ``options`` (``fmi``, ``hook``,
-        ``record``, ``out_dir``).
+        ``run_id``, ``index``, ``repeat``, ``params`` and ``options``: ``fmi``, ``hook``,
+        ``record`` (`campaigns.series.RecordMode` value), ``store`` (a store URL the worker writes
+        the series to itself; absent: the series go back in the row as ``_series`` bytes for the
+        client to write), ``timeout`` (wall-clock limit of the stepping [s]), ``isolated`` (run the
+        FMUs in a child process: `cosim.isolation.run_isolated`), ``controller_process``.
 
     Returns
     -------
     dict
         ``run_id``, ``index``, ``repeat``, every parameter, the metrics, the verdicts, ``status``
-        (``ok`` / ``diverged`` / ``failed``), ``error``, ``wall_s``, versions and FMU checksums.
+        (``ok`` / ``diverged`` / ``failed`` / ``timeout``), ``failure`` (``model``, ``timeout``,
+        ``infrastructure`` or ""), ``error``, ``wall_s``, versions, FMU checksums, ``series_bytes``.
     """
-    from cosim.errors import StepError  # noqa: PLC0415
+    from cosim.errors import NonFiniteOutput, RunTimeout, StepError  # noqa: PLC0415
 
     opts = task.get("options", {})
     params = task["params"]
@@ -237,73 +277,149 @@ def execute_run(task: dict[str, Any]) -> dict[str, Any]:
     row.update({f"p.{k}": v for k, v in params.items()})
     t0 = time.perf_counter()
     result = None
+    port: Any = None
     try:
         setup = build_setup(params)
         fmi = int(opts.get("fmi", 2))
         hook = str(opts.get("hook", ""))
         system = build_system(setup, fmi, hook, params)
         key = (setup.robot, fmi, setup.Ts, setup.duration, hook, tuple(sorted(system.components)))
-        master = _master_for(system, key)
         n = int(round(setup.duration / setup.Ts)) + 1
         in_process = not opts.get("controller_process", False)
+        isolated = bool(opts.get("isolated", False))
+        timeout = opts.get("timeout")
+        master = None
         if in_process:
-            port = RecordingLawPort(make_run_law(setup), LAW_SIGNALS[setup.robot], n)
-        else:
+            port = RecordingLawPort(make_run_law(setup), LAW_SIGNALS[setup.robot], n, shared=isolated)
+        elif not isolated:
             port = _process_port(setup)
+        error, status, failure = "", "", ""
         try:
-            result = master.run(port, duration=setup.duration)
-            error = ""
-        except StepError as exc:
+            if isolated:
+                result = _run_isolated(system, setup, port, timeout)
+            else:
+                master = _master_for(system, key)
+                result = master.run(port, duration=setup.duration, timeout=timeout)
+        except (StepError, RunTimeout, NonFiniteOutput) as exc:
             result = exc.result
-            error = f"StepError: {exc}"
-            _MASTERS.pop(key, None)   # a failed instance may not be reusable
-            try:
-                master.close()
-            except Exception:  # noqa: BLE001
-                pass
+            error = f"{type(exc).__name__}: {exc}"
+            status, failure = (("timeout", "timeout") if isinstance(exc, RunTimeout) else
+                               ("diverged", "") if isinstance(exc, NonFiniteOutput) else ("failed", "model"))
+            if master is not None:
+                _MASTERS.pop(key, None)   # a failed or interrupted instance may not be reusable
+                try:
+                    master.close()
+                except Exception:  # noqa: BLE001
+                    pass
         except Exception as exc:
-            if not in_process:
+            if not in_process and port is not None:
                 _drop_process_port(port)
             if not _law_stopped(exc):
                 raise
             # the law gave up mid-run (e.g. an unreachable deflection): the loop diverged
-            row.update(_versions({"fmus": {n: {"model_name": f.model_name, "sha256": f.sha256}
-                                           for n, f in master.checked.files.items()}}))
-            row.update(status="diverged", diverged=True, error=f"control law stopped: {type(exc).__name__}: {exc}")
+            if master is not None:
+                row.update(_versions({"fmus": {n: {"model_name": f.model_name, "sha256": f.sha256}
+                                               for n, f in master.checked.files.items()}}))
+            row.update(status="diverged", diverged=True, failure="",
+                       error=f"control law stopped: {type(exc).__name__}: {exc}")
             row.update(design_verdicts(setup, _env_of(setup)))
-            row["wall_s"] = time.perf_counter() - t0
-            row["pid"] = os.getpid()
-            return row
-        data = {c: result.data[:, i] for i, c in enumerate(result.columns)}
-        data["time"] = result.time
-        m = len(result.time)
-        if in_process:
-            for j, name in enumerate(port.names):
-                data[name] = port.data[:m, j]
-        else:                                # no law signals over the link: the reference is the trajectory's
-            ref = make_trajectory(setup).evaluate(result.time)[:, 0, :]
-            if setup.robot == "2dof":
-                data["phi1_ref"], data["phi2_ref"] = ref[:, 0], ref[:, 1]
-            else:
-                data["theta_l_ref"] = ref[:, 0]
+            return _finish(row, t0)
+        data = _columns(result, port if in_process else None, setup)
         row.update(_versions(result.metadata))
-        if error:
-            row.update(status="failed", error=error)
+        if status:
+            row.update(status=status, failure=failure, error=error)
+            if status == "diverged":
+                row["diverged"] = True
         else:
             row.update(compute_metrics(setup, data, amplifier_limit(system)))
             row["status"] = "diverged" if row.get("diverged") else "ok"
+            row["failure"] = ""
             row["error"] = ""
         row.update(design_verdicts(setup, _env_of(setup)))
-        if opts.get("record", True) and opts.get("out_dir"):
-            _save_series(result, port if in_process else None, Path(opts["out_dir"]) / "runs" / task["run_id"],
-                         params)
+        _store_series(row, task, result, data, port.names if in_process else (), params)
+    except HookImportError as exc:
+        logger.error("run %s: %s", task["run_id"], exc)
+        row.update(status="failed", failure="infrastructure", error=f"{type(exc).__name__}: {exc}")
     except Exception as exc:  # noqa: BLE001 (one failing run must not stop the campaign)
         logger.error("run %s failed: %s", task["run_id"], exc)
-        row.update(status="failed", error=f"{type(exc).__name__}: {exc}")
+        row.update(status="failed", failure="model", error=f"{type(exc).__name__}: {exc}")
         logger.debug("%s", traceback.format_exc())
+    return _finish(row, t0)
+
+
+def _finish(row: dict[str, Any], t0: float) -> dict[str, Any]:
+    row.setdefault("series_bytes", 0)
     row["wall_s"] = time.perf_counter() - t0
     row["pid"] = os.getpid()
     return row
+
+
+def _run_isolated(system: Any, setup: RunSetup, port: Any, timeout: float | None) -> Any:
+    """The run with its FMUs in a child process (`cosim.isolation.run_isolated`): a crashing FMU
+    becomes a `cosim.errors.StepError` naming it, an FMU stuck in a call is killed at ``timeout``.
+    The law runs in the child too; its signals come back through the port's shared memory."""
+    from cosim.isolation import run_isolated  # noqa: PLC0415
+
+    def factory(_system: Any) -> Any:
+        from campaigns.pool import die_with_parent  # noqa: PLC0415
+
+        die_with_parent(os.getppid(), pdeathsig=True)
+        return port if port is not None else _process_port(setup)
+
+    return run_isolated(system, factory, duration=setup.duration, timeout=timeout)
+
+
+def _columns(result: Any, port: RecordingLawPort | None, setup: RunSetup) -> dict[str, np.ndarray]:
+    """Every recorded column of a run at full precision (FMU outputs, the law's signals)."""
+    data = {c: result.data[:, i] for i, c in enumerate(result.columns)}
+    data["time"] = result.time
+    m = len(result.time)
+    if port is not None:
+        for j, name in enumerate(port.names):
+            data[name] = port.data[:m, j]
+    else:                                # no law signals over the link: the reference is the trajectory's
+        ref = make_trajectory(setup).evaluate(result.time)[:, 0, :]
+        if setup.robot == "2dof":
+            data["phi1_ref"], data["phi2_ref"] = ref[:, 0], ref[:, 1]
+        else:
+            data["theta_l_ref"] = ref[:, 0]
+    return data
+
+
+def _store_series(row: dict[str, Any], task: dict[str, Any], result: Any, data: dict[str, np.ndarray],
+                  law_names: tuple[str, ...], params: dict[str, Any]) -> None:
+    """Encode the run's series per the record mode (after the metrics: they saw full precision);
+    write them to a shared store, or hand the bytes back in ``row["_series"]``."""
+    from campaigns.series import RecordMode, encode  # noqa: PLC0415
+
+    opts = task.get("options", {})
+    mode = RecordMode.parse(opts.get("record", True))
+    if not mode.stores or result is None:
+        return
+    source = {c: result.exact.get(c, data[c]) for c in result.columns}
+    source.update({f"law.{n}": data[n] for n in law_names})
+    if mode.kind == "columns":
+        missing = [c for c in mode.columns if c not in source]
+        if missing:
+            raise CampaignSpecError(f"record lists {missing} which this run does not record; recorded: "
+                                    f"{', '.join(source)}")
+        source = {c: source[c] for c in mode.columns}
+    every = mode.step(len(result.time))
+    meta = dict(result.metadata)
+    meta["campaign_params"] = params
+    meta["complete"] = bool(result.complete)
+    if result.column_types:
+        meta["column_types"] = dict(result.column_types)
+    blob = encode(result.time[::every], {c: v[::every] for c, v in source.items()}, meta, every)
+    row["series_bytes"] = len(blob)
+    store = opts.get("store")
+    if store:
+        from campaigns.store import ResultsStore  # noqa: PLC0415
+        from campaigns.storage import Location  # noqa: PLC0415
+
+        Location(store).write_atomic(ResultsStore.series_name(task["run_id"]), blob)
+    else:
+        row["_series"] = blob
 
 
 def _env_of(setup: RunSetup) -> tuple[float, float]:
@@ -352,18 +468,6 @@ def _versions(meta: dict[str, Any]) -> dict[str, Any]:
     sums = sorted({f"{v.get('model_name')}:{str(v.get('sha256', ''))[:12]}" for v in fmus.values()})
     return {"package_version": meta.get("package_version", "unknown"), "fmu_checksums": " ".join(sums),
             "numpy_version": np.__version__}
-
-
-def _save_series(result: Any, port: RecordingLawPort | None, folder: Path, params: dict[str, Any]) -> None:
-    from cosim.recording import RunResult  # noqa: PLC0415
-
-    m = len(result.time)
-    names = port.names if port is not None else ()
-    data = np.column_stack([result.data, port.data[:m]]) if names else result.data
-    meta = dict(result.metadata)
-    meta["campaign_params"] = params
-    RunResult(result.time, list(result.columns) + [f"law.{n}" for n in names], data, meta,
-              result.complete).save(folder)
 
 
 def _law_stopped(exc: BaseException) -> bool:

@@ -30,11 +30,15 @@ Each run has an id: a hash of its parameters (`run_id`), the key of the results 
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import hashlib
 import itertools
 import json
 import logging
+import math
 import tomllib
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -47,7 +51,13 @@ from campaigns.parameters import LAW_PREFIX, PARAMETERS, build_setup, check_valu
 logger = logging.getLogger(__name__)
 
 CAMPAIGN_KEYS = ("name", "description", "seed", "repeats", "retries", "record", "system_hook", "summary",
-                 "fmi", "controller_process")
+                 "fmi", "controller_process", "timeout_s")
+#: Largest campaign accepted without an explicit ``max_runs`` (``--max-runs``).
+MAX_RUNS = 100_000
+_MAX_RUNS: contextvars.ContextVar[int | None] = contextvars.ContextVar("flexlink_max_runs", default=None)
+#: Default per-run wall-clock limit: `DEFAULT_TIMEOUT_BASE` + `DEFAULT_TIMEOUT_PER_SIMULATED_S` x duration [s].
+DEFAULT_TIMEOUT_BASE = 60.0
+DEFAULT_TIMEOUT_PER_SIMULATED_S = 10.0
 #: Scenario keys a controller process cannot follow (it builds the registry's default trajectory).
 TRAJECTORY_KEYS = ("phi1_target", "phi2_star", "theta_target", "move_start", "move_duration")
 TOP_KEYS = ("campaign", "base", "grid", "sample", "reduced")
@@ -96,9 +106,10 @@ class CampaignSpec:
     repeats : int
         Runs per point.
     retries : int
-        Attempts after a crashed worker before the run is recorded as failed.
-    record : bool
-        Save each run's time series (``runs/<id>/``).
+        Attempts after a crashed or lost worker before the run is recorded as failed.
+    record : bool, str or list of str
+        What to store of each run's time series (`campaigns.series.RecordMode`: ``true`` = compact,
+        ``"all"``, ``"decimated:N"``, a list of columns, ``false`` = ``"metrics-only"``).
     system_hook : str
         Optional ``"module:function"`` called as ``function(system, params)`` on each run's
         `cosim.system.System` before it is checked (add instruments, test FMUs ...).
@@ -111,6 +122,9 @@ class CampaignSpec:
         (`hil.lockstep.LockstepPort`) instead of in the worker; the law then follows the
         registry's default trajectory and its internal signals (``u_hat``) are not recorded.
     description : str
+    timeout_s : float, optional
+        Wall-clock limit of one run [s] (default: `default_timeout` of its duration); a run past it
+        is stopped (killed if an FMU call does not return) and recorded with status ``timeout``.
     """
 
     name: str
@@ -120,12 +134,13 @@ class CampaignSpec:
     seed: int = 1
     repeats: int = 1
     retries: int = 1
-    record: bool = True
+    record: Any = True
     system_hook: str = ""
     summary: str = ""
     fmi: int = 2
     controller_process: bool = False
     description: str = ""
+    timeout_s: float | None = None
 
     # -- construction ----------------------------------------------------------------------------
     @classmethod
@@ -164,7 +179,7 @@ class CampaignSpec:
                    retries=head.get("retries", 1), record=head.get("record", True),
                    system_hook=head.get("system_hook", ""), summary=head.get("summary", ""),
                    fmi=head.get("fmi", 2), controller_process=head.get("controller_process", False),
-                   description=head.get("description", ""))
+                   description=head.get("description", ""), timeout_s=head.get("timeout_s"))
         spec.validate(source)
         return spec
 
@@ -185,6 +200,8 @@ class CampaignSpec:
         head = {"name": self.name, "description": self.description, "seed": self.seed, "repeats": self.repeats,
                 "retries": self.retries, "record": self.record, "system_hook": self.system_hook,
                 "summary": self.summary, "fmi": self.fmi, "controller_process": self.controller_process}
+        if self.timeout_s is not None:
+            head["timeout_s"] = self.timeout_s
         out: dict[str, Any] = {"campaign": head, "base": dict(self.base)}
         if self.grid:
             out["grid"] = {k: list(v) for k, v in self.grid.items()}
@@ -203,7 +220,7 @@ class CampaignSpec:
         """
         for key, value, kind in (("seed", self.seed, int), ("repeats", self.repeats, int),
                                  ("retries", self.retries, int), ("fmi", self.fmi, int),
-                                 ("record", self.record, bool), ("system_hook", self.system_hook, str),
+                                 ("system_hook", self.system_hook, str),
                                  ("summary", self.summary, str),
                                  ("controller_process", self.controller_process, bool)):
             if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
@@ -213,6 +230,12 @@ class CampaignSpec:
                                     f"fmi = 2 or 3 (got {self.repeats}, {self.retries}, {self.seed}, {self.fmi})")
         if self.system_hook and ":" not in self.system_hook:
             raise CampaignSpecError(f"{source}: system_hook {self.system_hook!r} must be 'module:function'")
+        from campaigns.series import RecordMode  # noqa: PLC0415
+
+        RecordMode.parse(self.record, f"{source}: [campaign] record")
+        if self.timeout_s is not None and (isinstance(self.timeout_s, bool) or not isinstance(self.timeout_s, (int, float))
+                                           or not math.isfinite(self.timeout_s) or self.timeout_s <= 0):
+            raise CampaignSpecError(f"{source}: [campaign] timeout_s = {self.timeout_s!r} must be a number of seconds > 0")
         robot = self.base.get("robot")
         if robot is None and "robot" not in self.grid:
             raise CampaignSpecError(f"{source}: [base] needs 'robot' (one of {', '.join(PARAMETERS['robot'].choices or ())})")
@@ -238,15 +261,39 @@ class CampaignSpec:
                 raise CampaignSpecError(
                     f"{source}: controller_process = true runs the law in its own process with the registry's "
                     f"default trajectory; remove {', '.join(used)} or set controller_process = false")
-        runs = self.runs()
+        self._check_size(source)
+        if self.system_hook:
+            from campaigns.run_one import resolve_hook  # noqa: PLC0415 (imports the hook's module)
+
+            resolve_hook(self.system_hook, source)
         seen: set[tuple[str, Any]] = set()
-        for run in runs:           # full check of every run's parameter set (cheap, no FMU)
+        for run in self.iter_runs():   # full check of every run's parameter set (cheap, no FMU)
             build_setup(run.params)
             law = tuple(sorted((k, repr(v)) for k, v in run.params.items() if k.startswith(LAW_PREFIX)))
             key = (run.params.get("controller", ""), law, run.params.get("Ts"), run.params.get("p"))
             if key not in seen and len(seen) < 64:
                 seen.add(key)
                 _check_law(run.params, source)
+
+    def count(self) -> int:
+        """Number of runs (grid x sample x repeats), computed without expanding them."""
+        n = math.prod(len(v) for v in self.grid.values()) if self.grid else 1
+        if self.sample:
+            n *= int(self.sample.get("n", 1))
+        return n * int(self.repeats)
+
+    def _check_size(self, source: str) -> None:
+        limit = _MAX_RUNS.get()
+        limit = MAX_RUNS if limit is None else limit
+        n = self.count()
+        if n > limit:
+            parts = [f"{len(v)} {k}" for k, v in self.grid.items()]
+            if self.sample:
+                parts.append(f"{self.sample.get('n')} samples")
+            parts.append(f"{self.repeats} repeats")
+            raise CampaignSpecError(
+                f"{source}: campaign '{self.name}' has {n:,} runs ({' x '.join(parts)}), more than the limit of "
+                f"{limit:,}; shrink the sweep or allow it with --max-runs {n} (run_limit({n}) in Python)")
 
     def _validate_sample(self, source: str, robot: str | None) -> None:
         where = f"{source} [sample]"
@@ -283,39 +330,50 @@ class CampaignSpec:
     # -- expansion -------------------------------------------------------------------------------
     def sample_points(self) -> list[dict[str, Any]]:
         """The random / Latin-hypercube points (``[{}]`` without a sample), from the master seed."""
-        if not self.sample:
-            return [{}]
-        ranges = self.sample["ranges"]
-        keys = list(ranges)
+        return list(self.iter_sample_points())
+
+    def _unit_samples(self) -> np.ndarray:
+        """The sample in the unit cube, ``(n, number of ranges)`` (8 bytes per value)."""
+        keys = list(self.sample["ranges"])
         n = int(self.sample["n"])
         rng = np.random.default_rng(self.seed)
         if self.sample.get("method", "lhs") == "lhs":
             u = np.empty((n, len(keys)))
             for j in range(len(keys)):
                 u[:, j] = (rng.permutation(n) + rng.random(n)) / n
-        else:
-            u = rng.random((n, len(keys)))
-        points = []
-        for i in range(n):
+            return u
+        return rng.random((n, len(keys)))
+
+    def iter_sample_points(self, unit: np.ndarray | None = None) -> Iterator[dict[str, Any]]:
+        """The points of `sample_points`, one at a time (``unit``: `_unit_samples`, if already drawn)."""
+        if not self.sample:
+            yield {}
+            return
+        ranges = self.sample["ranges"]
+        keys = list(ranges)
+        bounds = [tuple(float(v) for v in ranges[key]) for key in keys]
+        ints = [key in PARAMETERS and PARAMETERS[key].kind == "int" for key in keys]
+        u = self._unit_samples() if unit is None else unit
+        for row in u:
             pt: dict[str, Any] = {}
-            for j, key in enumerate(keys):
-                lo, hi = (float(v) for v in ranges[key])
-                value = lo + (hi - lo) * float(u[i, j])
-                if key in PARAMETERS and PARAMETERS[key].kind == "int":
-                    value = int(min(hi, np.floor(value)))
-                pt[key] = value
-            points.append(pt)
-        return points
+            for key, (lo, hi), is_int, x in zip(keys, bounds, ints, row.tolist()):
+                value = lo + (hi - lo) * x
+                pt[key] = int(min(hi, np.floor(value))) if is_int else value
+            yield pt
 
     def runs(self) -> list[Run]:
         """Every run of the campaign, in a stable order (grid x sample x repeats)."""
+        return list(self.iter_runs())
+
+    def iter_runs(self) -> Iterator[Run]:
+        """The runs of `runs`, one at a time (a 100,000-run campaign is never held as a list)."""
         keys = list(self.grid)
-        combos = list(itertools.product(*(self.grid[k] for k in keys))) if keys else [()]
-        samples = self.sample_points()
-        out: list[Run] = []
+        combos = itertools.product(*(self.grid[k] for k in keys)) if keys else iter([()])
+        unit = self._unit_samples() if self.sample else None    # n x k floats, not n dicts
         ids: set[str] = set()
+        index = 0
         for combo in combos:
-            for pt in samples:
+            for pt in self.iter_sample_points(unit):
                 for r in range(self.repeats):
                     params = dict(self.base)
                     params.update(zip(keys, combo))
@@ -328,8 +386,35 @@ class CampaignSpec:
                             f"campaign '{self.name}': two runs have identical parameters {params}; with "
                             "repeats > 1 do not fix 'seed' in [base]")
                     ids.add(rid)
-                    out.append(Run(rid, len(out), r, params))
-        return out
+                    yield Run(rid, index, r, params)
+                    index += 1
+
+    def run_timeout(self, params: dict[str, Any]) -> float:
+        """The wall-clock limit of a run with ``params`` [s]: ``timeout_s``, else `default_timeout`."""
+        if self.timeout_s is not None:
+            return float(self.timeout_s)
+        duration = params.get("duration")
+        return default_timeout(float(duration) if duration is not None else build_setup(params).duration)
+
+
+def default_timeout(duration: float) -> float:
+    """Default per-run wall-clock limit for ``duration`` simulated seconds [s]: generous (a run is
+    normally 10-100x faster than real time), only there to end runs that hang."""
+    return DEFAULT_TIMEOUT_BASE + DEFAULT_TIMEOUT_PER_SIMULATED_S * duration
+
+
+@contextlib.contextmanager
+def run_limit(max_runs: int | None) -> Iterator[None]:
+    """Accept campaigns of up to ``max_runs`` runs inside the ``with`` block (default `MAX_RUNS`).
+
+    >>> with run_limit(200_000):                          # doctest: +SKIP
+    ...     spec = load_campaign("huge.toml")
+    """
+    token = _MAX_RUNS.set(max_runs)
+    try:
+        yield
+    finally:
+        _MAX_RUNS.reset(token)
 
 
 def canonical_json(obj: Any) -> str:

@@ -27,22 +27,39 @@ from campaigns.parameters import RunSetup
 logger = logging.getLogger(__name__)
 
 
+def _hashable(value: Any) -> Any:
+    """Lists (a ``law.realisation_band = [lo, hi]``) as tuples, so that the verdicts can be cached."""
+    if isinstance(value, (list, tuple)):
+        return tuple(_hashable(v) for v in value)
+    return value
+
+
+def law_key(law: Any) -> tuple:
+    """A hashable, sorted form of a run's ``law.*`` overrides (a dict or ``(name, value)`` pairs)."""
+    items = law.items() if isinstance(law, dict) else law
+    return tuple(sorted((k, _hashable(v)) for k, v in items))
+
+
 def design_verdicts(setup: RunSetup, env: tuple[float, float] = (0.0, 0.0)) -> dict[str, Any]:
     """Verdict columns for ``setup`` (``env`` = the 1-DOF environment (K, v) of the run)."""
-    law = tuple(sorted((k, v) for k, v in setup.law.items()))
+    law = law_key(setup.law)
     if setup.robot == "2dof":
         phi2 = float(setup.trajectory.get("target2", math.pi / 8))
         return dict(_xi_verdict(setup.controller, law, setup.Ts, phi2))
     return dict(_quadratic_verdict(setup.controller, law, float(env[0]), float(env[1])))
 
 
-@functools.lru_cache(maxsize=64)
-def outer_design(name: str, law: tuple, phi20: float) -> Any:
+def outer_design(name: str, law: Any, phi20: float) -> Any:
     """The paper-1 outer design of a law as deployed at ``phi20`` (`controller.registry.outer_design`).
 
     Uses the registry's defaults and the run's ``law.*`` overrides, exactly as `make_law` does
-    (``hpf`` and ``motor-only`` have no ``C'(s)``: None).
+    (``hpf`` and ``motor-only`` have no ``C'(s)``: None). ``law``: ``(name, value)`` pairs or a dict.
     """
+    return _outer_design(name, law_key(law), float(phi20))
+
+
+@functools.lru_cache(maxsize=64)
+def _outer_design(name: str, law: tuple, phi20: float) -> Any:
     from controller import registry  # noqa: PLC0415
 
     return registry.outer_design(name, phi20, **dict(law))
@@ -52,7 +69,9 @@ def outer_design(name: str, law: tuple, phi20: float) -> Any:
 def _xi_verdict(name: str, law: tuple, Ts: float, phi20: float) -> tuple:
     from controller.analysis.stability import dominant_damping_ratio, xi_eigenvalues  # noqa: PLC0415
 
-    if name in ("hpf", "motor-only"):
+    from controller.registry import VARIANTS  # noqa: PLC0415
+
+    if VARIANTS.get(name, (name,))[0] in ("hpf", "motor-only"):
         return (("xi_max_real", math.nan), ("xi_stable", None), ("design_damping_ratio", math.nan),
                 ("verdict_note", f"{name}: no C'(s), no Xi (24)"))
     try:
@@ -67,9 +86,13 @@ def _xi_verdict(name: str, law: tuple, Ts: float, phi20: float) -> tuple:
             ("design_damping_ratio", zeta), ("verdict_note", "; ".join(check.notes)))
 
 
-@functools.lru_cache(maxsize=32)
-def force_design(name: str, law: tuple) -> tuple[Any, Any, float]:
+def force_design(name: str, law: Any) -> tuple[Any, Any, float]:
     """``(design, OneDofRobot, eps)`` of a paper-2 law (registry defaults + ``law.*`` overrides)."""
+    return _force_design(name, law_key(law))
+
+
+@functools.lru_cache(maxsize=32)
+def _force_design(name: str, law: tuple) -> tuple[Any, Any, float]:
     from controller import registry  # noqa: PLC0415
     from controller.design.force import OneDofRobot, design_dalpha, design_pd_equivalent
     from controller.laws.robots import Robot1Dof

@@ -32,7 +32,7 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def dask_cluster(crasher_fmu: Path, tmp_path_factory: pytest.TempPathFactory):
     """A real scheduler + one nanny with 2 single-threaded worker processes on 127.0.0.1, started with
     ``--preload campaigns.dask_preload`` as docs/campaigns.md recommends."""

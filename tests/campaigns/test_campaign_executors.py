@@ -1,4 +1,5 @@
-"""Executors: local pool vs a real Dask cluster give identical rows; a crashing FMU fails only its run."""
+"""Executors: local pool vs a real Dask cluster give identical rows; a crashing FMU fails only its run,
+and its row names the FMU, the FMI function and the time of the crash (the re-run is isolated)."""
 
 from __future__ import annotations
 
@@ -64,7 +65,8 @@ def test_crashing_fmu_fails_its_run_and_the_others_complete_local(crasher_fmu, t
     status = {r["p.offset"]: r for r in res.rows}
     assert len(res.rows) == 4
     bad = status[0.0123]
-    assert bad["status"] == "failed" and "worker process died" in bad["error"] and bad["attempts"] == 2
+    assert bad["status"] == "failed" and bad["failure"] == "model" and bad["attempts"] == 2
+    assert "FMU instance 'crasher' crashed the process (SIGABRT) in fmi2DoStep at t = 0.048 s" in bad["error"]
     assert all(status[o]["status"] == "ok" for o in (0.0, 0.002, 0.004))
 
 
@@ -73,5 +75,7 @@ def test_crashing_fmu_fails_its_run_and_the_others_complete_dask(crasher_fmu, da
     res = run_campaign(spec, tmp_path, executor=DaskExecutor(dask_cluster, retries=1))
     status = {r["p.offset"]: r for r in res.rows}
     bad = status[0.0123]
-    assert bad["status"] == "failed" and "worker killed" in bad["error"] and bad["attempts"] == 2
+    assert bad["status"] == "failed" and bad["failure"] == "model" and bad["attempts"] == 2
+    assert "FMU instance 'crasher' crashed the process (SIGABRT) in fmi2DoStep" in bad["error"]
     assert all(status[o]["status"] == "ok" for o in (0.0, 0.002, 0.004))
+    assert len({r["pid"] for r in res.rows if r["status"] == "ok"}) <= 2    # the Dask workers were not lost

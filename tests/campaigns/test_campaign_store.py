@@ -11,7 +11,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 import tomli_w
 
@@ -87,9 +86,9 @@ def test_sigkill_at_random_moments_then_resume_equals_an_uninterrupted_run(tmp_p
                 kills += 1
             proc.wait(timeout=30)
             # whatever was left behind: the rows read back are complete, every series of a row loads
-            for row in ResultsStore(out).rows() if (out / "rows.jsonl").exists() else []:
-                with np.load(out / "runs" / row["run_id"] / "results.npz") as npz:
-                    assert npz["time"].size > 0
+            store = ResultsStore(out) if (out / "rows.jsonl").exists() else None
+            for row in store.rows() if store else []:
+                assert row["series_bytes"] > 0 and store.load_series(row["run_id"]).time.size > 0
         assert _run_cli(spec_file, out).wait(timeout=120) == 0      # resume to the end
         table = _table(out)
         assert table == reference, f"trial {trial} ({kills} kills) differs from the uninterrupted run"
