@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import ipaddress
 import logging
+import os
 import socket
 import struct
 import subprocess
@@ -275,8 +276,28 @@ def free_port(kind: int = socket.SOCK_STREAM) -> int:
         return int(s.getsockname()[1])
 
 
+#: How the server process starts: it asks the kernel to SIGKILL it when the process that started it
+#: dies (Linux ``prctl(PR_SET_PDEATHSIG)``; a parent that is already gone ends it at once), then runs
+#: ``python -m can_remote`` with the remaining arguments. So a rig killed with SIGKILL takes its bus
+#: server with it instead of leaving it listening.
+_SERVER_BOOT = """
+import os, runpy, signal, sys
+parent = int(sys.argv[1])
+try:
+    import ctypes
+    ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG
+except (OSError, AttributeError):
+    pass  # not Linux: the server outlives a killed parent
+if os.getppid() != parent:
+    sys.exit(0)
+sys.argv = ["can_remote", *sys.argv[2:]]
+runpy.run_module("can_remote", run_name="__main__", alter_sys=True)
+"""
+
+
 class RemoteBusServer:
-    """A python-can-remote server on a virtual channel, bound to 127.0.0.1 only.
+    """A python-can-remote server on a virtual channel, bound to 127.0.0.1 only, that dies with the
+    process that started it (SIGKILL included, Linux).
 
     Parameters
     ----------
@@ -295,8 +316,8 @@ class RemoteBusServer:
                  rt_priority: int = 0) -> None:
         self.port = free_port() if port is None else int(port)
         self.channel = channel or f"flexlink-{uuid.uuid4().hex[:8]}"
-        cmd = [sys.executable, "-m", "can_remote", "--interface=virtual", f"--channel={self.channel}",
-               "-H", "127.0.0.1", "-p", str(self.port)]
+        cmd = [sys.executable, "-c", _SERVER_BOOT, str(os.getpid()), "--interface=virtual",
+               f"--channel={self.channel}", "-H", "127.0.0.1", "-p", str(self.port)]
         self.process = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                                         stderr=subprocess.DEVNULL)
         if rt_priority:

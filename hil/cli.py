@@ -7,8 +7,8 @@ import json
 import logging
 import sys
 from pathlib import Path
+from typing import Any
 
-from hil.law_config import build_law, parse_params
 
 logger = logging.getLogger(__name__)
 
@@ -51,8 +51,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--sample-time", type=float, help="Ts [s] (default: the law's)")
     p.add_argument("--socket", type=Path, help="lock-step: Unix socket path to listen on")
     p.add_argument("--accept-timeout", type=float, default=30.0, help="lock-step: wait for the master [s]")
-    p.add_argument("--sensor-timeout", type=float,
-                   help="CAN: stale-sensor timeout [s] (default 3 Ts in real time, 2 s in lock-step)")
+    p.add_argument("--sensor-timeout", metavar="T",
+                   help="CAN: stale-sensor timeout: periods (25p), milliseconds (50ms) or seconds (0.05); default "
+                        "200 ms (at least 3 periods) in real time, 2 s in lock-step")
+    p.add_argument("--heartbeat-timeout", metavar="T",
+                   help="CAN: stop after this long without a rig heartbeat (same forms; default 500 ms, at least "
+                        "the sensor timeout)")
     p.add_argument("--start-timeout", type=float, default=30.0, help="CAN: wait for the first SYNC [s]")
     _add_bus_arguments(p)
     p.set_defaults(handler=controller_command)
@@ -71,8 +75,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     r.add_argument("--mode", choices=["lockstep", "realtime"], default="realtime")
     r.add_argument("--duration", type=float, help="run length [s] (default: the system's stop_time)")
     r.add_argument("--out", type=Path, help="save results.npz/run.json and the link report here")
-    r.add_argument("--command-timeout", type=float,
-                   help="0 V after this long without a command [s] (default 3 Ts; lock-step 2 s)")
+    r.add_argument("--command-timeout", metavar="T",
+                   help="0 V and stop after this long without a command: periods (25p), milliseconds (50ms) or "
+                        "seconds (0.05); default 200 ms (at least 3 periods) in real time, 2 s in lock-step")
+    r.add_argument("--heartbeat-timeout", metavar="T",
+                   help="0 V and stop after this long without a controller heartbeat (same forms; default 500 ms, "
+                        "at least the command timeout)")
     r.add_argument("--wait-controller", type=float, default=30.0,
                    help="wait this long for the controller's heartbeat before starting [s]")
     r.add_argument("--start-remote-server", type=int, metavar="PORT",
@@ -103,8 +111,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     y.set_defaults(handler=replay_command)
 
 
-def _law(args: argparse.Namespace):
-    return build_law(args.controller, parse_params(args.param), robot=args.robot, sample_time=args.sample_time)
+def _law(args: argparse.Namespace) -> Any:
+    """The control law of ``--controller NAME --param K=V ... --robot --sample-time``, built by
+    `controller.registry.make_law` (``--param`` read by `controller.params.parse_law_params`; a
+    wrong name or keyword raises `controller.errors.ControllerError` with a "did you mean")."""
+    from controller.params import parse_law_params
+    from controller.registry import make_law
+
+    return make_law(args.controller, robot=args.robot, sample_time=args.sample_time,
+                    **parse_law_params(args.param))
 
 
 def _bus_options(args: argparse.Namespace) -> dict:
@@ -114,7 +129,9 @@ def _bus_options(args: argparse.Namespace) -> dict:
     bad = [o for o in args.bus_option or () if "=" not in o or not o.partition("=")[0].strip()]
     if bad:
         raise ProtocolError(f"--bus-option {bad[0]!r}: write it as NAME=VALUE (e.g. --bus-option port=43114)")
-    options = parse_params(args.bus_option)
+    from controller.params import parse_law_params  # the same NAME=VALUE literal syntax as --param
+
+    options = parse_law_params(args.bus_option)
     if args.fd:
         options.setdefault("fd", True)
     return options
@@ -152,7 +169,8 @@ def controller_command(args: argparse.Namespace) -> int:
 
     with open_bus(args.interface, args.channel, args.bitrate, log=args.log, **_bus_options(args)) as bus:
         report = run_can_controller(law, bus, sensor_timeout=args.sensor_timeout,
-                                    start_timeout=args.start_timeout, layout="fd" if args.fd else "classic")
+                                    start_timeout=args.start_timeout, layout="fd" if args.fd else "classic",
+                                    heartbeat_timeout=args.heartbeat_timeout)
     print(json.dumps(report.as_dict(), indent=2))
     return 0 if report.ok else 1
 
@@ -162,7 +180,7 @@ def rig_command(args: argparse.Namespace) -> int:
     from hil.bus import open_bus
     from hil.errors import ProtocolError
     from hil.pacing import set_cpu_affinity, set_realtime_priority
-    from hil.rig import load_rig_system, run_rig
+    from hil.rig_session import load_rig_system, run_rig
 
     system = load_rig_system(args.system)
     set_realtime_priority(args.rt_priority)
@@ -184,7 +202,8 @@ def rig_command(args: argparse.Namespace) -> int:
             result, report = run_rig(system, bus, mode=args.mode, duration=args.duration,
                                      command_timeout=args.command_timeout,
                                      wait_controller=args.wait_controller, out_dir=args.out,
-                                     layout="fd" if args.fd else "classic")
+                                     layout="fd" if args.fd else "classic",
+                                     heartbeat_timeout=args.heartbeat_timeout)
     finally:
         if server is not None:
             server.stop()

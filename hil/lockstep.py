@@ -63,6 +63,7 @@ import socket
 import struct
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -71,6 +72,7 @@ from typing import Any
 import numpy as np
 
 from hil import shm_channel
+from hil.node import remove_stale_sockets
 from hil.errors import LinkError, LinkTimeout, PeerLost, ProtocolError
 from hil.shm_channel import LINE, Endpoint, round_up
 
@@ -263,6 +265,7 @@ class LockstepPort:
         if controller is not None:
             if self.socket_path.exists():
                 self.socket_path.unlink()
+            remove_stale_sockets(self.socket_path.parent, tempfile.gettempdir())
             cmd = controller_command(self.socket_path, controller, params, robot, sample_time)
             logger.info("spawning %s", " ".join(cmd))
             self.process = subprocess.Popen(cmd, env=child_env(), stdin=subprocess.DEVNULL)

@@ -15,6 +15,7 @@ import math
 import os
 import socket
 import struct
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -22,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from hil import shm_channel
+from hil.node import remove_stale_sockets
 from hil.errors import LinkTimeout, PeerLost, ProtocolError
 from hil.lockstep import (
     _HELLO, _HELLO2, _LEN, _R16, FLAG_SHM, MAGIC, OP_CLOSE, OP_RESET, OP_STEP, SPIN_BEFORE_BLOCK_S, SPIN_MAX_S,
@@ -48,7 +50,8 @@ def serve_lockstep(law: Any, socket_path: str | Path, accept_timeout: float = 30
     ----------
     law : controller.law.ControlLaw
     socket_path : path
-        Unix socket path (created; an existing socket file is replaced).
+        Unix socket path (created; an existing socket file is replaced, and stale ``flexlink-*.sock``
+        files of dead processes in its folder and the temporary folder are removed).
     accept_timeout : float
         Seconds to wait for the master to connect.
     ready : callable, optional
@@ -69,6 +72,7 @@ def serve_lockstep(law: Any, socket_path: str | Path, accept_timeout: float = 30
     path = Path(socket_path)
     if path.exists() or path.is_symlink():
         path.unlink()
+    remove_stale_sockets(path.parent, tempfile.gettempdir())  # left by killed controllers and masters
     server = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
     try:
         server.bind(str(path))

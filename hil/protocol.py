@@ -54,18 +54,18 @@ from __future__ import annotations
 import logging
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 import can
 import cantools
 
-from hil.e2e_monitor import CounterMonitor, RejectCounts
+from hil.dbc import DBC_PATH, attach_e2e, data_id, default_database, fast_messages, load_database
+from hil.e2e_monitor import DEFAULT_SYNC_COUNTER, REJECTED, CounterMonitor, RejectCounts
 from hil.errors import FrameRejected, ProtocolError
 from hil.fastcodec import FastMessage
 
 logger = logging.getLogger(__name__)
 
-DBC_PATH = Path(__file__).with_name("flexlink.dbc")
+__all__ = ["DBC_PATH", "attach_e2e", "data_id", "default_database", "fast_messages", "load_database"]  # re-exported
 PROTOCOL_VERSION = 2
 """Protocol version of this message set (the DBC's ``VERSION``, the heartbeats' ``Version``)."""
 FRAME_LENGTH = 8
@@ -91,6 +91,7 @@ STATE_NAMES: dict[int, str] = {v: k for k, v in STATES.items()}
 FAULT_CODES: dict[str, int] = {
     "NONE": 0, "COMMAND_TIMEOUT": 1, "SENSOR_TIMEOUT": 2, "E2E_ERROR": 3, "OUT_OF_RANGE": 4,
     "PEER_FAULT": 5, "SAMPLE_TIME_MISMATCH": 6, "SHUTDOWN": 7, "INTERNAL": 8, "PROTOCOL_MISMATCH": 9,
+    "HEARTBEAT_TIMEOUT": 10,
 }
 FAULT_NAMES: dict[int, str] = {v: k for k, v in FAULT_CODES.items()}
 #: Sync ``Mode`` values.
@@ -180,11 +181,6 @@ def channels_of(names: Iterable[str]) -> int:
     return 2 if any(MEASURED_SIGNALS.get(n, COMMAND_SIGNALS.get(n, "")).endswith("2") for n in names) else 1
 
 
-def data_id(frame_id: int, counter: int) -> int:
-    """Profile 2 data ID of ``frame_id`` for alive counter ``counter`` (see the module docstring)."""
-    return (frame_id + 0x11 * counter) & 0xFF
-
-
 def extend_step(expected: int, low: int, modulo: int = CLASSIC_STEP_MODULO) -> int | None:
     """The full step number whose residue is ``low``, at or after ``expected`` (the next step due).
 
@@ -195,35 +191,6 @@ def extend_step(expected: int, low: int, modulo: int = CLASSIC_STEP_MODULO) -> i
     if d >= modulo // 2:
         return None
     return expected + d
-
-
-def load_database(path: str | Path = DBC_PATH) -> cantools.database.can.Database:
-    """Load the DBC strictly (overlapping signals, bad lengths raise `ProtocolError`)."""
-    try:
-        return cantools.database.load_file(str(path), strict=True)
-    except (OSError, cantools.database.UnsupportedDatabaseFormatError) as exc:
-        raise ProtocolError(f"cannot load the CAN database {path}: {exc}") from exc
-
-
-_DEFAULT_DB: cantools.database.can.Database | None = None
-
-
-def default_database() -> cantools.database.can.Database:
-    """``hil/flexlink.dbc``, loaded once per process (read-only: shared by every codec)."""
-    global _DEFAULT_DB
-    if _DEFAULT_DB is None:
-        _DEFAULT_DB = load_database()
-    return _DEFAULT_DB
-
-
-def fast_messages(database: cantools.database.can.Database) -> dict[str, FastMessage]:
-    """The generated codec (`hil.fastcodec.FastMessage`) of every message of ``database``, by name
-    (generated once per database object)."""
-    got = getattr(database, "_flexlink_fast", None)
-    if got is None:
-        got = {m.name: FastMessage(m, [data_id(m.frame_id, c) for c in range(16)]) for m in database.messages}
-        database._flexlink_fast = got  # type: ignore[attr-defined]
-    return got
 
 
 @dataclass(frozen=True)
@@ -367,7 +334,10 @@ class FrameCodec:
     database : cantools Database, optional
         Default: ``hil/flexlink.dbc``.
     max_lost : int
-        Frames that may be lost between two accepted ones (see `CounterMonitor`).
+        Frames that may be lost between two accepted ones (E2E profile 2 MaxDeltaCounterInit - 1,
+        see `CounterMonitor`).
+    sync_counter : int
+        SyncCounterInit of the profile 2 receiver (see `CounterMonitor`).
     node : str, optional
         ``"Rig"`` or ``"Controller"``: `decode` then ignores (returns None, uncounted) the frames
         this node sends itself -- on a shared bus it sees them from other senders only as noise, and
@@ -375,12 +345,12 @@ class FrameCodec:
     """
 
     def __init__(self, database: cantools.database.can.Database | None = None, max_lost: int = 1,
-                 node: str | None = None) -> None:
+                 node: str | None = None, sync_counter: int = DEFAULT_SYNC_COUNTER) -> None:
         self.db = database if database is not None else default_database()
         if node is not None and node not in {n.name for n in self.db.nodes}:
             raise ProtocolError(f"node {node!r} is not in the DBC ({', '.join(n.name for n in self.db.nodes)})")
         self.counts = RejectCounts()
-        self.monitor = CounterMonitor(max_lost=max_lost, counts=self.counts)
+        self.monitor = CounterMonitor(max_lost=max_lost, counts=self.counts, sync_counter=sync_counter)
         self._fast = fast_messages(self.db)
         self._messages = {m.name: m for m in self.db.messages}
         self._tx: dict[str, TxFrame] = {name: TxFrame(f) for name, f in self._fast.items()}
@@ -468,7 +438,7 @@ class FrameCodec:
             self._reject(rx.name, "range", f"{rx.name}.{rx.signals[bad]} = {rx.fast.scaled(bad, raw):.6g} outside "
                                            f"its DBC range [{lo:.6g}, {hi:.6g}]")
         status = self._check(rx.name, counter, now)
-        if status == "repeated" or status == "sequence":
+        if status in REJECTED:
             raise FrameRejected(f"{rx.name}: alive counter {counter} {status}", rx.name, status)
         rx._scratch, rx.values = rx.values, scratch
         rx.counter = counter
@@ -498,6 +468,7 @@ class FrameCodec:
 
     def _reject(self, name: str, reason: str, message: str) -> None:
         self.counts.reject(name, reason)
+        self.monitor.record(name, reason)
         raise FrameRejected(message, name, reason)
 
 

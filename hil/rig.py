@@ -1,4 +1,4 @@
-"""The virtual rig: the FMU co-simulation of a robot behind the flexlink CAN protocol.
+"""The virtual rig's port: the FMU co-simulation of a robot behind the flexlink CAN protocol.
 
 `CanRigPort` is the master's controller port (`cosim.port.ControllerPort`): at every communication
 point t_k it sends the measured signals in the step frames of its layout (`hil.protocol.StepLayout`:
@@ -9,51 +9,53 @@ command echoing k (``FLX_Command`` / ``FLX_CommandFD``), which the master then h
 rig from hardware. Classic layout: ``FLX_Sync`` (the timebase: full step, mode, period) goes before
 step 0 and then every 100 ms after a step's command, with the heartbeat, off the command's path.
 The step frames are re-encoded in place (`hil.protocol.TxFrame`): no cantools call per step.
+`hil.rig_session.run_rig` runs a whole session (the master, signals, the report files).
 
 * ``lockstep``: the rig waits for every command (up to the command timeout, default 2 s): results
   are deterministic and equal to the in-process run within the CAN scaling resolution.
 * ``realtime``: step k starts at the wall-clock deadline ``t_start + k Ts`` (`DeadlineClock`: sleep,
   then spin the last 200 us); the command of step k must arrive before the next deadline less the
-  time the FMU step needs (`STEP_MARGIN`), else the previous command is held and a deadline miss counted. A rig
-  woken more than Ts/2 late (host stall) counts an overrun and lets its time slip by the lateness
-  rather than rushing through the missed deadlines with no time left for the controller.
+  time the FMU step needs (`STEP_MARGIN`), else the previous command is held and a deadline miss
+  counted (late frames are counted and reported, never fatal before the timeout). A rig woken more
+  than Ts/2 late (host stall) counts an overrun and lets its time slip by the lateness rather than
+  rushing through the missed deadlines with no time left for the controller.
 
-Safety: the command timeout (default 3 Ts) is counted in the rig's own periods: 3 consecutive SYNCs
-without an answer in their window -> the rig applies 0 V from that step on (the held command was
-applied for at most 2 periods), sends ``FLX_RigFault(COMMAND_TIMEOUT)`` and heartbeat
-``SAFE_STOP``, and reports it. Counting periods rather than wall time keeps a host stall that
-freezes both processes from tripping it, while a dead controller trips it after exactly 3 periods.
-Before the very first command 0 V is applied anyway and the controller gets `FIRST_COMMAND_TIMEOUT`
-to start. A controller fault frame or a ``SAFE_STOP``/``FAULT`` controller heartbeat, or a sensor
-value outside its DBC range (the plant left the sensors' range) -> 0 V too. A controller of another
-protocol version or layout (its heartbeat's ``Version`` / ``Layout``, or a command frame of the
-other layout) -> ``FLX_RigFault(PROTOCOL_MISMATCH)``: refused before the run, 0 V during it.
+States (its heartbeat): READY until it sees the controller's READY heartbeat (a controller that is
+RUNNING belongs to another session: refused), RUNNING while stepping, then FINISHED, or SAFE_STOP
+after a safety reaction (0 V from that step on, ``FLX_RigFault``, no more step frames; the virtual
+rig goes on simulating the robot at 0 V to the end of its run, sending SAFE_STOP heartbeats).
+
+Safety reactions: the command timeout (default `hil.timeouts.default_data_timeout`, counted in
+the rig's own periods: that many consecutive SYNCs without an answer in their window, so a host
+stall that freezes both processes does not trip it while a dead controller trips it after exactly
+that many periods; before the very first command 0 V is applied anyway and the controller gets
+`FIRST_COMMAND_TIMEOUT` to start), no controller heartbeat for the heartbeat timeout, a controller
+fault frame or a ``SAFE_STOP``/``FAULT`` heartbeat, a restarted controller (heartbeat READY after
+its first command), an E2E failure (two senders of one id, or two answers to one step), a sensor
+value outside its DBC range, SIGINT/SIGTERM (``SHUTDOWN``: the run then ends at once). A
+controller of another protocol version or layout -> ``FLX_RigFault(PROTOCOL_MISMATCH)``: refused
+before the run, 0 V during it.
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from cosim.builtin import available_systems, builtin_system
-from cosim.master import Master
-from cosim.recording import RunResult
-from cosim.system import System
-from cosim.system_toml import load_system
-
 from hil.bus import LinkBus
-from hil.errors import FrameRejected, LinkTimeout, ProtocolError
+from hil.errors import FrameRejected, LinkError, LinkTimeout, ProtocolError
 from hil.link_report import LinkReport
-from hil.pacing import DeadlineClock, gc_paused, latency_stats
+from hil.node import StopSignals
+from hil.pacing import DeadlineClock, latency_stats
 from hil.protocol import (CTRL_FAULT, CTRL_HEARTBEAT, FAULT_CODES, FAULT_NAMES, HEARTBEAT_PERIOD, LAYOUT_NAMES,
                           LAYOUTS, MODES, PROTOCOL_VERSION, RIG_FAULT, RIG_HEARTBEAT, SENSOR_INDEX, SENSOR_SIGNALS,
                           STATE_NAMES, STATES, SYNC, FrameCodec, channels_of, command_index, measured_index,
                           step_layout)
+from hil.timeouts import Timeout, default_data_timeout, parse_timeout
+from hil.timeouts import heartbeat_timeout as _heartbeat_timeout
 
 logger = logging.getLogger(__name__)
 
@@ -71,15 +73,8 @@ MISSED_STEPS_KEPT = 200
 _STEP, _MODE, _PERIOD = -1, -2, -3  # non-sensor values of a step frame
 
 
-def load_rig_system(name_or_file: str | Path) -> System:
-    """A built-in system by name, or a system TOML file."""
-    path = Path(name_or_file)
-    if path.suffix == ".toml" or path.exists():
-        return load_system(path, check=False)
-    if str(name_or_file) not in available_systems():
-        raise ProtocolError(f"--system {name_or_file!r}: neither a TOML file nor a built-in system "
-                            f"({', '.join(available_systems())})")
-    return builtin_system(str(name_or_file))
+class RigShutdown(LinkError, RuntimeError):
+    """The rig was asked to stop (SIGINT/SIGTERM); the fault frame and SAFE_STOP heartbeat are sent."""
 
 
 class CanRigPort:
@@ -94,19 +89,28 @@ class CanRigPort:
         The system's step Ts [s].
     mode : str
         ``"lockstep"`` or ``"realtime"``.
-    command_timeout : float, optional
-        Seconds without an accepted command before 0 V (default 3 Ts real time, 2 s lock-step).
+    command_timeout : Timeout, str or float, optional
+        No command for this long -> 0 V and stop (``"25p"``, ``"50ms"``, seconds; default
+        `hil.timeouts.default_data_timeout`). Real time counts it in whole periods.
     layout : str
         ``"classic"`` (default) or ``"fd"``: the per-step frames (`hil.protocol.StepLayout`; the
         classic one has one rig frame per step for a 1-channel system, two for a 2-channel one).
+    heartbeat_timeout : Timeout, str or float, optional
+        No controller heartbeat for this long during the session -> 0 V and stop (default
+        `hil.timeouts.HEARTBEAT_TIMEOUT_S`, at least the command timeout).
+    stop : StopSignals, optional
+        A received SIGINT/SIGTERM stops the session (``SHUTDOWN``; `exchange` raises `RigShutdown`).
     """
 
     def __init__(self, bus: LinkBus, measured: tuple[str, ...], commands: tuple[str, ...], sample_time: float,
-                 mode: str = "realtime", command_timeout: float | None = None, layout: str = "classic") -> None:
+                 mode: str = "realtime", command_timeout: Timeout | str | float | None = None,
+                 layout: str = "classic", heartbeat_timeout: Timeout | str | float | None = None,
+                 stop: StopSignals | None = None) -> None:
         if mode not in MODES:
             raise ValueError(f"mode {mode!r}: choose lockstep or realtime")
         self.bus = bus
         self.mode = mode
+        self.stop = stop
         self.measured = tuple(measured)
         self.commands = tuple(commands)
         self.sample_time: float | None = float(sample_time)
@@ -114,9 +118,12 @@ class CanRigPort:
         self.period_us = int(round(self.ts * 1e6))
         if not 1 <= self.period_us <= 65535:
             raise ProtocolError(f"Ts = {self.ts} s: the protocol carries periods of 1 us .. 65.535 ms")
-        self.command_timeout = float(command_timeout if command_timeout is not None else
-                                     3 * self.ts if mode == "realtime" else LOCKSTEP_COMMAND_TIMEOUT)
-        self.command_periods = max(1, int(round(self.command_timeout / self.ts)))
+        given = (default_data_timeout(mode, self.ts) if command_timeout is None
+                 else parse_timeout(command_timeout, "--command-timeout"))
+        self.command_periods = given.in_periods(self.ts)
+        self.command_timeout = (self.command_periods * self.ts if mode == "realtime"
+                                else given.in_seconds(self.ts))
+        self.hb_timeout = _heartbeat_timeout(heartbeat_timeout, self.command_timeout, self.ts)
         self._meas_idx = measured_index(self.measured)
         self._cmd_idx = command_index(self.commands)
         self.layout = step_layout(layout, channels_of(self.measured + self.commands))
@@ -136,26 +143,31 @@ class CanRigPort:
         cmd = self.codec.rx(self.layout.command)
         self._cmd_echo = cmd.index["StepEcho"]
         self._cmd_pos = [cmd.index[s] for s in ("Q1", "Q2")]
+        self._ctrl_hb_id = self.codec.fast(CTRL_HEARTBEAT).frame_id
         self._sync_tx = self.codec.tx(SYNC)
         self._hb_tx = self.codec.tx(RIG_HEARTBEAT)
         self.report = LinkReport("rig", counts=self.codec.counts)
         self.report.extra.update({"layout": self.layout.name, "frames_per_step": self.layout.frames_per_step,
                                   "protocol_version": PROTOCOL_VERSION, "bus": bus.description})
         self.clock = DeadlineClock(self.ts)
-        self.reset()
-
-    def reset(self) -> None:
-        """Back to step 0 (a new run)."""
-        self.k = 0
-        self.held = np.zeros(len(self.commands))
-        self.safe_stopped_at: int | None = None
+        # what the controller's heartbeats told so far: kept by `reset` (the master resets its port
+        # at the start of the run, after `wait_for_controller` saw the controller)
         self.peer_state = "UNKNOWN"
         self.peer_version: int | None = None
         self.peer_layout: int | None = None
         self.peer_fault: str | None = None
+        self._peer_hb_time: float | None = None
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to step 0 (a new run); the controller's last heartbeat stays known."""
+        self.k = 0
+        self.held = np.zeros(len(self.commands))
+        self.safe_stopped_at: int | None = None
         self.latency: list[float] = []
         self.misses = 0
         self.missed_steps: list[int] = []
+        self.longest_miss_run = 0
         self.overruns = 0
         self.late_commands = 0
         self._last_cmd_time: float | None = None
@@ -167,16 +179,18 @@ class CanRigPort:
         self._last_heartbeat = -1e9
         self._last_timebase = -1e9
         self._sensors = [0.0] * len(SENSOR_SIGNALS)
+        self.state = "READY"
         self.codec.monitor.reset()
 
     # -- frames ---------------------------------------------------------------------------------
     def heartbeat(self, state: str | None = None, force: bool = False) -> None:
-        """Send the rig heartbeat when due (or now with ``force``)."""
+        """Send the rig heartbeat when due (or now with ``force``); ``state`` default: the port's."""
         now = time.monotonic()
         if force or now - self._last_heartbeat >= HEARTBEAT_PERIOD:
-            self._last_heartbeat = now
+            late = now - self._last_heartbeat - HEARTBEAT_PERIOD  # on a 100 ms grid: no drift
+            self._last_heartbeat = now - late if 0.0 < late < HEARTBEAT_PERIOD and not force else now
             if state is None:
-                state = "SAFE_STOP" if self.safe_stopped_at is not None else "RUNNING"
+                state = self.state
             self.bus.send(self._hb_tx.encode(STATES[state], min(self.codec.counts.total, 65535), PROTOCOL_VERSION,
                                              LAYOUTS[self.layout.name]))
 
@@ -197,11 +211,15 @@ class CanRigPort:
         return None
 
     def _handle(self, msg: Any, k: int) -> list[float] | None:
-        """Process one received frame; returns the command values when it is the command of step k."""
+        """Process one received frame; returns the command values when it is the command of step k
+        (``k < 0``: before the start)."""
         try:
             frame = self.codec.decode_fast(msg, time.monotonic())
         except FrameRejected as exc:
             logger.warning("rejected: %s", exc)
+            mon = self.codec.monitor
+            if mon.invalid is not None and self.safe_stopped_at is None and k >= 0:
+                self._safe_stop(k, "E2E_ERROR", mon.invalid_reason)
             return None
         if frame is None:
             return None
@@ -214,18 +232,30 @@ class CanRigPort:
                                                             f"{self.layout.name} layout")
                 return None
             v = frame.values
-            if v[self._cmd_echo] != k % self.layout.step_modulo:
+            echo = v[self._cmd_echo]
+            modulo = self.layout.step_modulo
+            if echo != k % modulo:
+                last = self.last_command_step
+                if last is not None and echo == last % modulo and self.safe_stopped_at is None and k >= 0:
+                    self._safe_stop(k, "E2E_ERROR", f"a second command answering step {last} (counter "
+                                                    f"{frame.counter}): two controllers on the bus; one per rig")
                 self.late_commands += 1
                 return None
             return [v[p] for p in self._cmd_pos]
         if frame.name == CTRL_HEARTBEAT:
             self.peer_state = STATE_NAMES.get(int(frame.get("State")), "?")
             self.peer_version, self.peer_layout = int(frame.get("Version")), int(frame.get("Layout"))
+            self._peer_hb_time = time.monotonic()
             why = self._mismatch()
-            if why is not None and self.safe_stopped_at is None and k >= 0:
+            if k < 0 or self.safe_stopped_at is not None:
+                return None
+            if why is not None:
                 self._safe_stop(k, "PROTOCOL_MISMATCH", why)
-            elif self.peer_state in ("SAFE_STOP", "FAULT") and self.safe_stopped_at is None and k > 0:
+            elif self.peer_state in ("SAFE_STOP", "FAULT"):
                 self._safe_stop(k, "PEER_FAULT", f"controller heartbeat reports {self.peer_state}")
+            elif self.peer_state in ("INIT", "READY") and self.last_command_step is not None:
+                self._safe_stop(k, "PEER_FAULT", f"the controller restarted (heartbeat {self.peer_state} after its "
+                                                 f"command of step {self.last_command_step}): its session is lost")
         elif frame.name == CTRL_FAULT:
             code = FAULT_NAMES.get(int(frame.get("Code")), str(frame.get("Code")))
             if k < 0:  # before the start: wait_for_controller refuses to start
@@ -235,7 +265,9 @@ class CanRigPort:
         return None
 
     def _safe_stop(self, k: int, code: str, reason: str) -> None:
+        """0 V from step ``k`` on, ``FLX_RigFault(code, k)``, heartbeat SAFE_STOP."""
         self.safe_stopped_at = k
+        self.state = "SAFE_STOP"
         self.held[:] = 0.0
         r = self.report
         r.ok, r.code, r.reason = False, code, f"{reason}: 0 V applied from step {k} (t = {k * self.ts:.6g} s)"
@@ -243,8 +275,35 @@ class CanRigPort:
         self.bus.send(self.codec.tx(RIG_FAULT).encode(FAULT_CODES[code], max(k, 0)))
         self.heartbeat("SAFE_STOP", force=True)
 
+    def fault(self, code: str, reason: str) -> None:
+        """Stop from outside the step loop (an internal error, a signal): 0 V, fault frame, SAFE_STOP
+        heartbeat (once; a rig already stopped only repeats its heartbeat)."""
+        if self.safe_stopped_at is None:
+            self._safe_stop(self.k, code, reason)
+        else:
+            self.heartbeat("SAFE_STOP", force=True)
+
+    def _check_stop(self, k: int) -> None:
+        stop = self.stop
+        if stop is not None and stop.received is not None:
+            self.fault("SHUTDOWN", f"{stop.received} received: rig stopped")
+            raise RigShutdown(f"{stop.received} received: the rig stopped at step {k} (fault frame SHUTDOWN sent)")
+
+    def _controller_heartbeat_lost(self, now: float) -> bool:
+        """True when no controller heartbeat was accepted for the heartbeat timeout, judged after the
+        frames already queued are handled (a stall of this process does not trip it)."""
+        if self._peer_hb_time is None or now - self._peer_hb_time <= self.hb_timeout:
+            return False
+        while self.safe_stopped_at is None:
+            msg = self.bus.recv(0.0)
+            if msg is None:
+                break
+            self._handle(msg, self.k - 1)
+        return self.safe_stopped_at is None and time.monotonic() - self._peer_hb_time > self.hb_timeout
+
     def wait_for_controller(self, timeout: float) -> None:
-        """Send READY heartbeats until the controller's heartbeat is seen.
+        """Send READY heartbeats until the controller's READY heartbeat is seen, then one more READY
+        heartbeat (step 0 follows it at once).
 
         Raises
         ------
@@ -252,23 +311,37 @@ class CanRigPort:
             No controller heartbeat within ``timeout`` [s].
         ProtocolError
             The controller speaks another protocol version or layout (told with
-            ``FLX_RigFault(PROTOCOL_MISMATCH)`` first), or it reported a fault before the start.
+            ``FLX_RigFault(PROTOCOL_MISMATCH)`` first), it is RUNNING another session, it reported
+            a fault before the start, or its E2E frames fail (two controllers).
+        RigShutdown
+            SIGINT/SIGTERM while waiting.
         """
         end = time.monotonic() + timeout
         while True:
+            self._check_stop(0)
             why = self._mismatch()
+            if why is None and self.peer_state == "RUNNING":
+                why = ("the controller is RUNNING another session (its heartbeat): one controller per rig session; "
+                       "restart the controller")
+            if why is None and self.codec.monitor.invalid is not None:
+                why = self.codec.monitor.invalid_reason
             if why is not None:
-                self.bus.send(self.codec.tx(RIG_FAULT).encode(FAULT_CODES["PROTOCOL_MISMATCH"], 0))
+                code = "E2E_ERROR" if self.codec.monitor.invalid is not None else "PROTOCOL_MISMATCH"
+                self.bus.send(self.codec.tx(RIG_FAULT).encode(FAULT_CODES[code], 0))
+                self.state = "FAULT"
                 self.heartbeat("FAULT", force=True)
                 raise ProtocolError(why)
             if self.peer_fault is not None:
                 hint = (" (another protocol version or layout: --fd on both or on neither)"
                         if self.peer_fault == "PROTOCOL_MISMATCH" else "")
                 raise ProtocolError(f"the controller reported fault {self.peer_fault} before the start{hint}")
-            if self.peer_state in ("READY", "RUNNING"):
+            if self.peer_state == "READY":
+                self.heartbeat("READY", force=True)
+                self._peer_hb_time = time.monotonic()
                 return
             if self.peer_state in ("SAFE_STOP", "FAULT"):
-                raise ProtocolError(f"the controller's heartbeat reports {self.peer_state} before the start")
+                raise ProtocolError(f"the controller's heartbeat reports {self.peer_state} before the start; "
+                                    "restart the controller")
             now = time.monotonic()
             if now > end:
                 raise LinkTimeout(f"no controller heartbeat on {self.bus.description} within {timeout} s; "
@@ -282,7 +355,10 @@ class CanRigPort:
     def exchange(self, t: float, measured: np.ndarray, out: np.ndarray) -> None:
         """Send the sensors of step k, wait for its command, write it (or the held / 0 V one)."""
         k = self.k
+        self._check_stop(k)
         self.k = k + 1
+        if k == 0 and self.safe_stopped_at is None:
+            self.state = "RUNNING"
         realtime = self.mode == "realtime"
         if realtime:
             entered = time.perf_counter()
@@ -298,6 +374,9 @@ class CanRigPort:
                 self.overruns += 1
                 self.slip += late
                 self.clock.t0 += late
+        if self.safe_stopped_at is None and self._controller_heartbeat_lost(time.monotonic()):
+            self._safe_stop(k, "HEARTBEAT_TIMEOUT", f"no controller heartbeat for "
+                            f"{time.monotonic() - self._peer_hb_time:.3f} s (timeout {self.hb_timeout} s)")
         if self.safe_stopped_at is not None:
             self.heartbeat()
             out[:] = 0.0
@@ -325,7 +404,8 @@ class CanRigPort:
         if self._last_cmd_time is None:
             self._last_cmd_time = time.monotonic()
         # real time: the answer must come before the next deadline less the FMU step's margin, and
-        # at least MIN_WINDOW Ts after the SYNC
+        # at least MIN_WINDOW Ts after the SYNC; lock-step: within the command timeout, heartbeats
+        # going on meanwhile
         if realtime:
             margin = min(max(STEP_MARGIN, 2.0 * self._step_cost), 0.3 * self.ts)
             limit = max(self.clock.deadline(k + 1) - margin, sent + MIN_WINDOW * self.ts)
@@ -337,6 +417,11 @@ class CanRigPort:
             remaining = limit - time.perf_counter()
             if remaining <= 0:
                 break
+            if not realtime:
+                self._check_stop(k)
+                self.heartbeat()
+                # wake up when the next heartbeat is due (its 100 ms period holds during long waits)
+                remaining = min(remaining, max(0.0, self._last_heartbeat + HEARTBEAT_PERIOD - time.monotonic()))
             msg = recv(remaining)
             if msg is not None:
                 got = self._handle(msg, k)
@@ -348,23 +433,7 @@ class CanRigPort:
             for i, j in enumerate(self._cmd_idx):
                 self.held[i] = got[j]
         elif self.safe_stopped_at is None:
-            self.misses += 1
-            if len(self.missed_steps) < MISSED_STEPS_KEPT:
-                self.missed_steps.append(k)
-            self._missed_in_row += 1
-            self.latency.append(float("nan"))
-            if not realtime:
-                self._safe_stop(k, "COMMAND_TIMEOUT", f"no command within {self.command_timeout} s at step {k}")
-            elif self.last_command_step is None:
-                # before the first command the rig holds 0 V anyway: allow for the controller's start-up
-                if time.monotonic() - self._last_cmd_time > FIRST_COMMAND_TIMEOUT:
-                    self._safe_stop(k, "COMMAND_TIMEOUT",
-                                    f"no first command within {FIRST_COMMAND_TIMEOUT} s of the first SYNC")
-            elif self._missed_in_row >= self.command_periods:
-                self._safe_stop(k, "COMMAND_TIMEOUT",
-                                f"no command for {self._missed_in_row} periods (timeout "
-                                f"{self.command_periods} periods = {self.command_periods * self.ts:.6g} s) "
-                                f"after step {self.last_command_step}")
+            self._missed(k, realtime)
         # between two steps, off the command's path: the heartbeat and the classic timebase when due
         if self.safe_stopped_at is None:
             if self.layout.timebase and time.monotonic() - self._last_timebase >= HEARTBEAT_PERIOD:
@@ -372,6 +441,27 @@ class CanRigPort:
             self.heartbeat()
         out[:] = self.held
         self._returned_at = time.perf_counter()
+
+    def _missed(self, k: int, realtime: bool) -> None:
+        """No command of step k in its window: hold the previous one, count it, trip the timeout."""
+        self.misses += 1
+        if len(self.missed_steps) < MISSED_STEPS_KEPT:
+            self.missed_steps.append(k)
+        self._missed_in_row += 1
+        self.longest_miss_run = max(self.longest_miss_run, self._missed_in_row)
+        self.latency.append(float("nan"))
+        if not realtime:
+            self._safe_stop(k, "COMMAND_TIMEOUT", f"no command within {self.command_timeout} s at step {k}")
+        elif self.last_command_step is None:
+            # before the first command the rig holds 0 V anyway: allow for the controller's start-up
+            if time.monotonic() - self._last_cmd_time > FIRST_COMMAND_TIMEOUT:  # type: ignore[operator]
+                self._safe_stop(k, "COMMAND_TIMEOUT",
+                                f"no first command within {FIRST_COMMAND_TIMEOUT} s of the first SYNC")
+        elif self._missed_in_row >= self.command_periods:
+            self._safe_stop(k, "COMMAND_TIMEOUT",
+                            f"no command for {self._missed_in_row} periods (timeout "
+                            f"{self.command_periods} periods = {self.command_periods * self.ts:.6g} s) "
+                            f"after step {self.last_command_step}")
 
     def close(self) -> None:
         """Nothing to release (the bus belongs to the caller)."""
@@ -385,51 +475,24 @@ class CanRigPort:
             "deadline_misses": self.misses,
             "deadline_miss_rate": self.misses / n,
             "missed_steps": self.missed_steps,
+            "longest_miss_run": self.longest_miss_run,
+            "longest_miss_run_ms": self.longest_miss_run * self.ts * 1e3,
             "loop_overruns": self.overruns,
             "time_slip_s": self.slip,
             "late_commands": self.late_commands,
             "command_latency": latency_stats(self.latency),
             "command_timeout_s": self.command_timeout,
             "command_timeout_periods": self.command_periods if self.mode == "realtime" else None,
+            "heartbeat_timeout_s": self.hb_timeout,
             "safe_stop_step": self.safe_stopped_at,
             "last_command_step": self.last_command_step,
         }
 
 
-def run_rig(system: System, bus: LinkBus, mode: str = "realtime", duration: float | None = None,
-            command_timeout: float | None = None, wait_controller: float = 30.0,
-            out_dir: str | Path | None = None, layout: str = "classic") -> tuple[RunResult, LinkReport]:
-    """Run ``system`` as a virtual rig on ``bus`` until ``duration`` (default: its stop time), with
-    the per-step frames of ``layout`` (``"classic"`` or ``"fd"``).
+def __getattr__(name: str) -> Any:
+    """``hil.rig.run_rig`` / ``load_rig_system`` live in `hil.rig_session` (kept importable here)."""
+    if name in ("run_rig", "load_rig_system"):
+        from hil import rig_session
 
-    Returns
-    -------
-    (RunResult, LinkReport)
-        The co-simulation record (``port.*`` columns: the voltages actually applied) and the link
-        report (``ok`` False after a safety reaction, with the reason).
-    """
-    measured = tuple(system.measured)
-    commands = tuple(system.commands)
-    s = system.settings
-    if duration is not None and duration > s.stop_time - s.start_time:
-        system = system.copy()
-        system.settings.stop_time = system.settings.start_time + float(duration)
-    with Master(system) as master:
-        port = CanRigPort(bus, measured, commands, master.settings.step_size, mode=mode,
-                          command_timeout=command_timeout, layout=layout)
-        port.wait_for_controller(wait_controller)
-        with gc_paused(mode == "realtime"):
-            result = master.run(port, duration=duration,
-                                metadata={"hil": {"mode": mode, "bus": bus.description, "layout": layout}})
-        report = port.report
-        report.steps = port.k
-        report.extra.update(port.timing())
-        if report.ok:
-            report.reason = f"finished {port.k} steps ({mode})"
-        port.heartbeat("FINISHED" if report.ok else "SAFE_STOP", force=True)
-        port.heartbeat("FINISHED" if report.ok else "SAFE_STOP", force=True)
-    if out_dir is not None:
-        out = Path(out_dir)
-        result.save(out)
-        (out / "link.json").write_text(json.dumps(report.as_dict(), indent=2))
-    return result, report
+        return getattr(rig_session, name)
+    raise AttributeError(f"module 'hil.rig' has no attribute {name!r}")

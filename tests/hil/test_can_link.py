@@ -70,7 +70,7 @@ def test_killed_controller_rig_applies_zero_volts_within_3_periods(session, slow
     for _ in range(ATTEMPTS):
         # only the rig's timeout is under test
         ctrl = session.controller("foc", "--sensor-timeout", "1", "--sample-time", str(FAULT_TS))
-        rig = session.rig("realtime", 3.0, "rig", slow_system)
+        rig = session.rig("realtime", 3.0, "rig", slow_system, "--command-timeout", "3p")
         try:
             session.wait_for_step(100)
         except AssertionError:
@@ -100,7 +100,7 @@ def test_killed_controller_rig_applies_zero_volts_within_3_periods(session, slow
 
 def test_killed_rig_controller_stops_with_clear_message(session, slow_system) -> None:
     for _ in range(ATTEMPTS):
-        ctrl = session.controller("foc", "--sample-time", str(FAULT_TS))
+        ctrl = session.controller("foc", "--sample-time", str(FAULT_TS), "--sensor-timeout", "30ms")
         rig = session.rig("realtime", 6.0, "rig", slow_system, "--command-timeout", "1")
         try:
             session.wait_for_step(100)

@@ -27,6 +27,14 @@ def test_subcommands_registered() -> None:
     (["controller", "--link", "can", "--controller", "foc", "--interface", "no-such-interface"],
      "cannot open CAN bus"),
     (["replay", "does-not-exist.blf", "--controller", "foc"], "does not exist"),
+    (["controller", "--link", "can", "--controller", "foc", "--interface", "virtual", "--channel", "x",
+      "--sensor-timeout", "3x"], "--sensor-timeout '3x': give e.g. 3p (periods), 40ms or 0.04 (seconds)"),
+    (["controller", "--link", "can", "--controller", "foc", "--interface", "virtual", "--channel", "x",
+      "--heartbeat-timeout", "0ms"], "--heartbeat-timeout '0ms': it must be a positive"),
+    (["rig", "--system", "flexlink1dof", "--interface", "virtual", "--channel", "x", "--command-timeout", "2.5p"],
+     "--command-timeout '2.5p': a whole number of periods"),
+    (["controller", "--link", "can", "--controller", "foc", "--param", "phi_m_dge=60", "--interface", "virtual",
+      "--channel", "x"], "did you mean"),
 ])
 def test_user_errors_are_one_line(argv, message, caplog) -> None:
     with caplog.at_level(logging.ERROR):

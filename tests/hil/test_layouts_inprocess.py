@@ -179,6 +179,7 @@ def test_controller_needs_both_channels_for_a_2dof_law() -> None:
         thread = threading.Thread(target=lambda: box.setdefault("report", ctrl.run()))
         thread.start()
         tx = FrameCodec()
+        rig_bus.send(tx.encode(RIG_HEARTBEAT, {"State": STATES["READY"], "Rejected": 0, "Version": 2, "Layout": 0}))
         rig_bus.send(tx.encode(SYNC, {"Mode": 0, "Step": 0, "Period": 1000}))
         rig_bus.send(tx.encode("FLX_Sensors1", {"Step": 0, "Theta1": 0.0, "Gamma1": 0.0}))
         thread.join(10)

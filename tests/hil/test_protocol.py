@@ -134,17 +134,21 @@ def test_repeated_and_out_of_order_counters_rejected() -> None:
 
 
 def test_counter_monitor_resync_and_stale() -> None:
+    """A sender that restarted: its new sequence is followed after 1 + SyncCounterInit (2) rejected
+    frames (E2E profile 2: WRONGSEQUENCE, SYNC, SYNC, then OK)."""
     mon = CounterMonitor(max_lost=1)
     assert mon.check("X", 3, 0.0) == "ok"
     assert mon.check("X", 9, 0.1) == "sequence"      # sender restarted
-    assert mon.check("X", 10, 0.2) == "jump"         # continues the new sequence: re-synchronised
-    assert mon.check("X", 11, 0.3) == "ok"
-    assert mon.check("X", 11 + 16 * 0, 0.3) == "repeated"
-    assert mon.check("X", 12 % 16, 0.4) == "ok"
+    assert mon.check("X", 10, 0.2) == "sync"         # continues the new sequence: being proven
+    assert mon.check("X", 11, 0.3) == "sync"
+    assert mon.check("X", 12, 0.35) == "ok"          # re-synchronised
+    assert mon.check("X", 12, 0.36) == "repeated"
+    assert mon.check("X", 13, 0.4) == "ok"
     assert not mon.stale("X", 0.45, 0.1)
     assert mon.stale("X", 0.55, 0.1)
     assert mon.stale("never", 0.0, 1.0)
-    assert mon.counts.total == 2
+    assert mon.counts.by_reason() == {"sequence": 1, "sync": 2, "repeated": 1}
+    assert mon.invalid is None  # sync frames are not E2E state machine errors
 
 
 def test_counter_wraps() -> None:

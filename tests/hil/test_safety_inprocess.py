@@ -12,7 +12,7 @@ import numpy as np
 from controller.registry import make_law
 from hil.bus import LinkBus
 from hil.can_controller import CanController
-from hil.protocol import ANGLES, FAULT_CODES, RIG_FAULT, SYNC, TORQUES, FrameCodec
+from hil.protocol import ANGLES, FAULT_CODES, RIG_FAULT, RIG_HEARTBEAT, STATES, SYNC, TORQUES, FrameCodec
 from hil.rig import CanRigPort
 
 
@@ -50,6 +50,7 @@ def test_controller_refuses_another_sample_time() -> None:
     with ctrl_bus, rig_bus:
         box, t = _run_controller(ctrl_bus, make_law("pd65"))  # Ts = 2 ms
         tx = FrameCodec()
+        rig_bus.send(tx.encode(RIG_HEARTBEAT, {"State": STATES["READY"], "Rejected": 0, "Version": 2, "Layout": 0}))
         rig_bus.send(tx.encode(SYNC, {"Mode": 0, "Step": 0, "Period": 1000}))
         rig_bus.send(tx.encode(ANGLES, {"Step": 0, "Theta1": 0.0, "Theta2": 0.0}))
         rig_bus.send(tx.encode(TORQUES, {"Step": 0, "Gamma1": 0.0, "Gamma2": 0.0}))
@@ -57,6 +58,7 @@ def test_controller_refuses_another_sample_time() -> None:
         report = box["report"]
         assert not report.ok and report.code == "SAMPLE_TIME_MISMATCH"
         assert "1000 us" in report.reason and "2000 us" in report.reason
+        assert "control law pd65 was designed for Ts = 2000 us" in report.reason  # names the law (issue 16)
 
 
 def test_controller_stops_on_never_received_sensor_frames() -> None:
@@ -64,6 +66,7 @@ def test_controller_stops_on_never_received_sensor_frames() -> None:
     with ctrl_bus, rig_bus:
         box, t = _run_controller(ctrl_bus, make_law("pd65"))
         tx = FrameCodec()
+        rig_bus.send(tx.encode(RIG_HEARTBEAT, {"State": STATES["READY"], "Rejected": 0, "Version": 2, "Layout": 0}))
         rig_bus.send(tx.encode(SYNC, {"Mode": 0, "Step": 0, "Period": 2000}))
         rig_bus.send(tx.encode(TORQUES, {"Step": 0, "Gamma1": 0.0, "Gamma2": 0.0}))  # the SYNC, no angles before
         t.join(10)
@@ -81,9 +84,12 @@ def test_controller_stops_on_stale_sensor_frames() -> None:
     with ctrl_bus, rig_bus:
         box, t = _run_controller(ctrl_bus, make_law("pd65"), sensor_timeout=1.0)
         tx = FrameCodec()
+        rig_bus.send(tx.encode(RIG_HEARTBEAT, {"State": STATES["READY"], "Rejected": 0, "Version": 2, "Layout": 0}))
         rig_bus.send(tx.encode(SYNC, {"Mode": 0, "Step": 0, "Period": 2000}))
         rig_bus.send(tx.encode(ANGLES, {"Step": 0, "Theta1": 0.0, "Theta2": 0.0}))
         for step in range(5):
+            rig_bus.send(tx.encode(RIG_HEARTBEAT, {"State": STATES["RUNNING"], "Rejected": 0, "Version": 2,
+                                                   "Layout": 0}))
             rig_bus.send(tx.encode(TORQUES, {"Step": step, "Gamma1": 0.0, "Gamma2": 0.0}))
             if not t.is_alive():
                 break
