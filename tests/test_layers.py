@@ -2,8 +2,11 @@
 
 ``controller`` never imports ``cosim`` or ``hil`` (a control law sees measured signals and time only, so
 it runs unchanged on hardware); ``cosim`` never imports ``hil``; ``fmus`` imports none of the Python
-layers above it. Any layer may read ``flexlink.__version__``; none imports the command line
-(``flexlink.cli``), which sits on top of everything.
+layers above it; ``campaigns`` sits on cosim, controller and hil. Any layer may read
+``flexlink.__version__``; none imports the command line (``flexlink.cli``), which sits on top of
+everything and is the only module of ``flexlink`` that imports the layers. Dynamic imports count:
+``importlib.import_module("cosim.master")`` and ``__import__("cosim")`` with a literal name are
+checked like ``import`` statements.
 """
 
 from __future__ import annotations
@@ -20,7 +23,13 @@ FORBIDDEN = {
     "cosim": {"hil", "campaigns", "flexlink.cli"},
     "fmus": {"cosim", "controller", "hil", "campaigns", "flexlink.cli"},
     "hil": {"campaigns", "flexlink.cli"},
+    "campaigns": {"flexlink.cli"},
+    "flexlink": {"cosim", "controller", "hil", "campaigns", "fmus"},
 }
+#: Files a layer rule does not apply to (the command line assembles every layer's sub-commands).
+EXEMPT = {Path("flexlink") / "cli.py"}
+
+_DYNAMIC = {"import_module", "__import__"}
 
 
 def imported_modules(path: Path) -> set[str]:
@@ -36,6 +45,9 @@ def imported_modules(path: Path) -> set[str]:
             modules = [alias.name for alias in node.names]
         elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
             modules = [node.module] + [f"{node.module}.{alias.name}" for alias in node.names]
+        elif isinstance(node, ast.Call) and _called_name(node.func) in _DYNAMIC and node.args \
+                and isinstance(node.args[0], ast.Constant) and isinstance(node.args[0].value, str):
+            modules = [node.args[0].value]
         else:
             continue
         for module in modules:
@@ -44,8 +56,17 @@ def imported_modules(path: Path) -> set[str]:
     return names
 
 
+def _called_name(func: ast.expr) -> str:
+    """``import_module`` for ``importlib.import_module(...)`` or ``import_module(...)``."""
+    if isinstance(func, ast.Attribute):
+        return func.attr
+    if isinstance(func, ast.Name):
+        return func.id
+    return ""
+
+
 def layer_files(layer: str) -> list[Path]:
-    return sorted((ROOT / layer).rglob("*.py"))
+    return sorted(p for p in (ROOT / layer).rglob("*.py") if p.relative_to(ROOT) not in EXEMPT)
 
 
 @pytest.mark.parametrize("layer", sorted(FORBIDDEN))
@@ -65,3 +86,19 @@ def test_checker_sees_a_violation(tmp_path: Path) -> None:
     found = imported_modules(sample)
     assert {"cosim", "cosim.master", "hil", "hil.link", "os", "flexlink.cli"} <= found
     assert found & FORBIDDEN["controller"] == {"cosim", "hil", "flexlink.cli"}
+
+
+def test_checker_sees_dynamic_imports(tmp_path: Path) -> None:
+    sample = tmp_path / "dynamic.py"
+    sample.write_text("import importlib\nfrom importlib import import_module\n"
+                      "m = importlib.import_module('cosim.master')\nh = import_module('hil')\n"
+                      "c = __import__('campaigns.runner')\nname = 'x'\nother = importlib.import_module(name)\n")
+    found = imported_modules(sample)
+    assert {"cosim", "cosim.master", "hil", "campaigns", "campaigns.runner"} <= found
+    assert found & FORBIDDEN["controller"] == {"cosim", "hil", "campaigns"}
+
+
+def test_every_layer_has_a_rule() -> None:
+    """A new top-level package must get a rule here (or the checks would silently skip it)."""
+    packages = {p.parent.name for p in ROOT.glob("*/__init__.py")} - {"tests", "tools", "bench"}
+    assert packages <= set(FORBIDDEN), f"packages without a layer rule: {sorted(packages - set(FORBIDDEN))}"
