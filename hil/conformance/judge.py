@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import bisect
 import statistics
 from typing import Any
 
@@ -220,15 +221,40 @@ def judge_rig(traces: dict[str, Trace], players: dict[str, Any], options: KitOpt
             if after:
                 v.fail(f"{what}: step frames after the rig's fault frame", trace.lines(after[:3]), scenario)
             if v is safe1 and mode == "realtime":
-                unanswered = [f for f in trace.dut() if f.name in RIG_STEP and trace.marks[mark] - 1e-3 <= f.t < got.t]
-                if not n_data - 1 <= len(unanswered) <= n_data + 1:
-                    v.fail(f"{what}: COMMAND_TIMEOUT after {len(unanswered)} unanswered steps, expected {n_data}",
+                unanswered = _unanswered_run(trace, got.t)
+                if not n_data - 1 <= unanswered <= n_data + 1:
+                    v.fail(f"{what}: COMMAND_TIMEOUT after {unanswered} unanswered steps, expected {n_data}",
                            trace.lines(trace.around(got)), scenario)
             if v.status == "PASS":
                 v.reason = f"{what}: {FAULT_NAMES.get(int(got.get('Code')))} after {(got.t - trace.marks[mark]) * 1e3:.0f} ms"
     out += [safe1, safe2, hb3, rs1]
     out.append(_finished(nominal, RIG_HEARTBEAT, RIG_FAULT, rig=True))
     return _ordered("rig", out)
+
+
+def _unanswered_run(trace: Trace, until: float) -> int:
+    """Steps of the rig before ``until`` that ended the run of steps without a command in time.
+
+    A step is answered in time when a command of the kit is on the bus between the rig's frames of
+    that step and those of its next step (its deadline, within the kit's view of the bus); a
+    command that comes late is a missed period for the rig too, so the run that ends in
+    COMMAND_TIMEOUT may start before the kit stopped answering (a loaded host delays the kit's last
+    commands).
+    """
+    starts: dict[int, float] = {}
+    for f in trace.dut():
+        if f.name in RIG_STEP and f.t < until:
+            starts.setdefault(int(f.get("Step")), f.t)
+    times = sorted(starts.values())
+    sent = sorted(f.t for f in trace.frames if f.sent and f.name in (COMMAND, COMMAND_FD))
+    run = 0
+    for i in range(len(times) - 1, -1, -1):
+        deadline = times[i + 1] if i + 1 < len(times) else until
+        j = bisect.bisect_left(sent, times[i])
+        if j < len(sent) and sent[j] < deadline:
+            break
+        run += 1
+    return run
 
 
 def _finished(trace: Trace | None, heartbeat: str, fault: str, rig: bool) -> Verdict:
