@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import socket
 import time
 from typing import Any
@@ -77,3 +78,23 @@ def test_a_run_that_kills_every_process_it_runs_in_is_a_model_failure(monkeypatc
     # a crash (SIGABRT), not a kill from outside: the run's own fault, not redone on resume
     assert row["status"] == "failed" and row["failure"] == "model", row
     assert row["attempts"] == 2 and "crashed its worker process" in row["error"]
+
+
+def _killed_once(task: dict[str, Any]) -> dict[str, Any]:
+    marker = task["params"]["marker"]
+    if not os.path.exists(marker):
+        open(marker, "w").close()
+        os.kill(os.getpid(), signal.SIGKILL)       # killed from outside (the OOM killer, an operator)
+    return {"run_id": task["run_id"], "index": task["index"], "repeat": task["repeat"], "status": "ok"}
+
+
+@pytest.mark.parametrize("retries", [0, 1])
+def test_a_run_whose_process_is_killed_once_is_run_again(monkeypatch, tmp_path, retries: int) -> None:
+    """A kill from outside is not the run's fault: it is re-run at least once, even with retries = 0."""
+    monkeypatch.setattr(campaigns.run_one, "execute_run", _killed_once)
+    monkeypatch.setattr(campaigns.executors, "prepare_worker", lambda: None)
+    rows: list[dict[str, Any]] = []
+    task = {"run_id": "r0", "index": 0, "repeat": 0, "params": {"marker": str(tmp_path / "killed")},
+            "options": {"timeout": 30.0}}
+    LocalPoolExecutor(workers=1, retries=retries, start_method="fork").run([task], rows.append)
+    assert [(r["status"], r["attempts"]) for r in rows] == [("ok", 2)], rows
