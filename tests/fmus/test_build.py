@@ -16,11 +16,11 @@ import pytest
 from fmpy import extract, simulate_fmu
 
 import fmus
-from fmus import codegen, fmu_cache
-from fmus.build import build_fmu, discover_models, model_dir, source_files
+from fmus import fmu_cache
+from fmus.build import build_fmu, discover_models, model_dir
 from fmus.errors import FmuBuildError, FmuNotFoundError
-from fmus.variable_table import load_table
 
+from generation_check import assert_matches_a_fresh_generation
 from probe_model import write_probe_model
 from fmu_harness import MODEL_FMI
 
@@ -74,17 +74,8 @@ def test_only_unprefixed_fmi_symbols_are_exported(passthrough: dict[str, Path], 
 @pytest.mark.parametrize("model, fmi", MODEL_FMI)
 def test_built_fmu_matches_a_fresh_generation(model: str, fmi: int, built_fmu, tmp_path: Path) -> None:
     """Fails when any generated file in a built FMU is stale with respect to its table/sources."""
-    folder = model_dir(model)
-    table = load_table(folder / "variables.toml")
-    fresh = {name: path.read_text() for name, path in codegen.generate(
-        table, fmi, source_files(folder, fmi), tmp_path).items()}
+    assert_matches_a_fresh_generation(built_fmu(model, fmi), model_dir(model), fmi, tmp_path)
     with zipfile.ZipFile(built_fmu(model, fmi)) as archive:
-        assert archive.read("modelDescription.xml").decode() == fresh["modelDescription.xml"]
-        for name in ("variables.h", "variables_table.c", "buildDescription.xml"):
-            assert archive.read(f"sources/{name}").decode() == fresh[name], name
-        for path in folder.iterdir():
-            if path.suffix in (".c", ".h"):
-                assert archive.read(f"sources/{path.name}") == path.read_bytes(), path.name
         for name in archive.namelist():
             if name.startswith("sources/numerics/"):
                 current = fmus_dir / name.removeprefix("sources/")

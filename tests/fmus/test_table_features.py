@@ -12,10 +12,11 @@ import pytest
 from fmpy import read_model_description
 
 from fmus import codegen
-from fmus.build import build_fmu, source_files
+from fmus.build import build_fmu
 from fmus.errors import VariableTableError
-from fmus.variable_table import load_table, parse_table
+from fmus.variable_table import parse_table
 from fmu_harness import FMICallException, Slave
+from generation_check import assert_matches_a_fresh_generation
 
 TEST_MODELS_DIR = Path(__file__).resolve().parents[1] / "fmu_models"
 TEST_MODELS = [("BouncingBall", 2), ("BouncingBall", 3), ("Stair", 2), ("Stair", 3), ("StateSpace", 3),
@@ -136,17 +137,7 @@ def test_fmi2_generation_refuses_fmi3_features(tmp_path) -> None:
 @pytest.mark.parametrize("model, fmi", TEST_MODELS, ids=[f"{m}-fmi{v}" for m, v in TEST_MODELS])
 def test_built_test_model_matches_a_fresh_generation(test_fmu, model: str, fmi: int, tmp_path) -> None:
     """Fails when a generated file of a built test model is stale with respect to its table."""
-    folder = TEST_MODELS_DIR / model
-    table = load_table(folder / "variables.toml")
-    fresh = {name: path.read_text() for name, path in codegen.generate(
-        table, fmi, source_files(folder, fmi), tmp_path).items()}
-    with zipfile.ZipFile(test_fmu(model, fmi)) as archive:
-        assert archive.read("modelDescription.xml").decode() == fresh["modelDescription.xml"]
-        for name in ("variables.h", "variables_table.c", "buildDescription.xml"):
-            assert archive.read(f"sources/{name}").decode() == fresh[name], name
-        for path in folder.iterdir():
-            if path.suffix in (".c", ".h"):
-                assert archive.read(f"sources/{path.name}") == path.read_bytes(), path.name
+    assert_matches_a_fresh_generation(test_fmu(model, fmi), TEST_MODELS_DIR / model, fmi, tmp_path)
 
 
 ENUM_TABLE = textwrap.dedent('''
