@@ -24,15 +24,30 @@ def new_extraction_folder() -> Path:
     return Path(tempfile.mkdtemp(prefix=f"{PREFIX}{os.getpid()}-"))
 
 
+def _zombie(pid: int) -> bool:
+    """Whether ``pid`` is a zombie (dead, waiting to be reaped); False where ``/proc`` is absent."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    # "pid (comm) S ...": comm may hold spaces and parentheses, the state follows the last ')'.
+    return stat[stat.rfind(")") + 2:][:1] in ("Z", "X")
+
+
 def process_alive(pid: int) -> bool:
-    """Whether process ``pid`` exists on this machine (a live process of another user counts)."""
+    """Whether process ``pid`` runs on this machine (a live process of another user counts).
+
+    A zombie does not run: a process killed after its parent died is re-parented to PID 1, and in
+    a container whose PID 1 does not reap, it stays a zombie for ever; its folders, sockets and
+    locks are stale all the same.
+    """
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
     except PermissionError:
-        return True
-    return True
+        return not _zombie(pid)
+    return not _zombie(pid)
 
 
 def remove_stale_extraction_folders() -> None:
