@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -32,6 +33,18 @@ def _rt_priority() -> int:
 
 
 RT_PRIORITY = _rt_priority()
+
+
+def wait_for_rig_server(rig: subprocess.Popen, port: int, timeout: float = 30.0) -> None:
+    """Wait until the bus server that ``rig`` (``--start-remote-server PORT``) started accepts on ``port``."""
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
+            return
+        except OSError:
+            assert time.monotonic() < deadline and rig.poll() is None, "the rig did not start its server"
+            time.sleep(0.1)
 
 
 class Session:

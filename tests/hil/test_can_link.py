@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from hil_session import finish, kill
+from hil_session import finish, kill, wait_for_rig_server
 from quantizing_port import ANGLE_LSB, QuantizingLawPort
 from cosim.builtin import builtin_system
 from cosim.master import Master
@@ -141,7 +141,6 @@ def test_stopped_bus_server_reported_by_both_sides(session, server) -> None:
 
 def test_rig_starts_its_own_remote_server(tmp_path) -> None:
     """``flexlink rig --start-remote-server PORT``: the bus comes with the rig (127.0.0.1 only)."""
-    import socket
     import subprocess
 
     from hil_session import FLEXLINK
@@ -154,14 +153,7 @@ def test_rig_starts_its_own_remote_server(tmp_path) -> None:
                            env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     procs = [rig]
     try:
-        deadline = time.monotonic() + 30
-        while True:
-            try:
-                socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
-                break
-            except OSError:
-                assert time.monotonic() < deadline and rig.poll() is None, "rig did not start its server"
-                time.sleep(0.1)
+        wait_for_rig_server(rig, port)
         ctrl = subprocess.Popen([*FLEXLINK, "controller", "--link", "can", "--controller", "dalpha",
                                  "--interface", "remote", "--channel", f"ws://127.0.0.1:{port}/"],
                                 env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

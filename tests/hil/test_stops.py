@@ -21,7 +21,7 @@ from hil.bus import LinkBus, free_port
 from hil.lockstep import child_env
 from hil.protocol import (ANGLES, COMMAND, CTRL_FAULT, CTRL_HEARTBEAT, FAULT_NAMES, RIG_HEARTBEAT,
                           STATE_NAMES, STATES, SYNC, TORQUES, FrameCodec)
-from hil_session import FLEXLINK, finish
+from hil_session import FLEXLINK, finish, wait_for_rig_server
 
 TS_US = 2000
 
@@ -217,14 +217,7 @@ def test_sigkilled_rig_takes_its_bus_server_with_it() -> None:
                            env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     server_pid: int | None = None
     try:
-        deadline = time.monotonic() + 30
-        while True:
-            try:
-                socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
-                break
-            except OSError:
-                assert time.monotonic() < deadline and rig.poll() is None, "the rig did not start its server"
-                time.sleep(0.1)
+        wait_for_rig_server(rig, port)
         server_pid = _server_child(rig.pid)
         os.kill(rig.pid, signal.SIGKILL)
         rig.communicate(timeout=10)
